@@ -52,7 +52,11 @@ Semantics (documented choices):
   unchanged and the optimal policy of the finite-horizon problem is too (Ng et al.'s condition
   that absorbing states have potential 0). Using ``phi(q_T)`` at truncation instead would
   reward *where* the agent is cut off, which a learner that treats truncation as terminal (as
-  PPO here does) would exploit. """
+  PPO here does) would exploit.
+- Distances ``L`` count only the symbols the env can emit (:func:`feasible_symbols`): an env
+  with ``exclusive_fluents`` (one event per step, as all games here) never shows ``wood & iron
+  & factory`` in one step, and a BFS over every valuation would put all of Minecraft's
+  ``make_bridge`` states at distance 1 from acceptance (flat potentials, no shaping at all). """
 
 from __future__ import annotations
 
@@ -116,9 +120,19 @@ def align_dfa(dfa: DFA, fluent_names: Sequence[str]) -> DFA:
     return DFA.create(d.transitions[:, cols], d.accepting, int(d.initial), names)
 
 
-def potentials(dfa: DFA, reward: float) -> np.ndarray:
-    """``float32[Q]`` temprl potentials ``r * (L(q0) - L(q)) / L(q0)`` (see module docstring)."""
-    dist = distance_to_accept(dfa).astype(np.int64)
+def feasible_symbols(env: Any, k: int) -> list[int] | None:
+    """The symbols ``env`` can emit over its ``k`` fluents: ``[0, 1, 2, 4, ...]`` (no fluent or
+    exactly one) if ``env.exclusive_fluents`` is true (one event per transition, as in the grid
+    games and Breakout), else ``None`` (any valuation)."""
+    if getattr(env, "exclusive_fluents", False):
+        return [0] + [1 << i for i in range(k)]
+    return None
+
+
+def potentials(dfa: DFA, reward: float, symbols: Sequence[int] | None = None) -> np.ndarray:
+    """``float32[Q]`` temprl potentials ``r * (L(q0) - L(q)) / L(q0)`` (see module docstring);
+    ``L`` counts only ``symbols`` (default all; see :func:`feasible_symbols`)."""
+    dist = distance_to_accept(dfa, symbols).astype(np.int64)
     sink = dist < 0
     far = int(dist[~sink].max()) if (~sink).any() else 0
     dist = np.where(sink, far + 1, dist)
@@ -187,9 +201,12 @@ class RestrainingBolt:
     def n_goals(self) -> int:
         return len(self.goals)
 
-    def tables(self, fluent_names: Sequence[str]) -> BoltTables:
+    def tables(
+        self, fluent_names: Sequence[str], symbols: Sequence[int] | None = None
+    ) -> BoltTables:
         """Device tables of this bolt over the env alphabet ``fluent_names`` (see
-        :func:`align_dfa`); goals padded to a common number of states."""
+        :func:`align_dfa`); goals padded to a common number of states. ``symbols``: the
+        symbols the env can emit (shaping distances count only those; default all)."""
         dfas = [align_dfa(d, fluent_names) for d, _ in self.goals]
         rewards = np.array([r for _, r in self.goals], np.float32)
         n_states = tuple(d.n_states for d in dfas)
@@ -205,7 +222,7 @@ class RestrainingBolt:
             acc[i, :n] = d.accepting
             sink[i, :n] = distance_to_accept(d) < 0
             if self.shaping != "none":
-                pot[i, :n] = potentials(d, rewards[i])
+                pot[i, :n] = potentials(d, rewards[i], symbols)
         return BoltTables(
             transitions=jnp.asarray(trans),
             accepting=jnp.asarray(acc),
@@ -415,7 +432,7 @@ class BoltWrapper:
         self.bolt = bolt
         self.fluent_names: tuple[str, ...] = names
         self._fluents_fn = fluents_fn
-        self.tables = bolt.tables(names)
+        self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
 
     # ------------------------------------------------------------------ passthrough
     @property
@@ -429,6 +446,11 @@ class BoltWrapper:
     @property
     def num_actions(self) -> int:
         return self.env.num_actions
+
+    @property
+    def dfa_one_hot_size(self) -> int:
+        """Length of the trailing DFA-state one-hot block of the observation (``sum_g Q_g``)."""
+        return int(sum(self.tables.n_states))
 
     def action_space(self, params: Any = None) -> Any:
         return self.env.action_space(self._params(params))
@@ -646,7 +668,7 @@ def _make_brax_bolt_class() -> type:
             self.fluent_names = names
             self.fail_reward = float(fail_reward)
             self._fluents_fn = fluents_fn
-            self.tables = bolt.tables(names)
+            self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
             self._n_q = int(sum(self.tables.n_states))
 
         @property

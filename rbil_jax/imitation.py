@@ -401,7 +401,7 @@ def collect_traces(
     n_random = int(round(cfg.random_share * n))
     eps = np.full(n, cfg.epsilon, np.float32)
     eps[n - n_random :] = 1.0  # the last share plays uniformly at random
-    network = make_network(pcfg, int(benv.action_space(params).n))
+    network = make_network(pcfg, int(benv.action_space(params).n), benv)
     act = policy_actor(network, policy_params)
     # each episode stops at the goal or at the first failure (same observations as training)
     cenv = bolted(benv.env, true_dfa, cfg, pcfg.gamma, terminate_on="accept_or_fail")
@@ -822,7 +822,7 @@ def write_gif(benv, params, pcfg, policy_params, key, path: Path, episodes: int 
 
     from rbil_jax.ppo import make_network
 
-    network = make_network(pcfg, int(benv.action_space(params).n))
+    network = make_network(pcfg, int(benv.action_space(params).n), benv)
     reset = jax.jit(benv.reset_env)
     step = jax.jit(benv.step_env)
     apply = jax.jit(network.apply)

@@ -54,6 +54,20 @@ class PPOConfig:
     ``total_timesteps`` is rounded down to whole updates of ``num_envs * num_steps`` env steps;
     the batch of one update must split into ``num_minibatches`` equal minibatches.
 
+    Two options beyond PureJaxRL's knobs, for learners behind a restraining bolt (both off by
+    default; the variant-B presets turn them on, see :data:`PRESETS`):
+
+    - ``action_eps``: the policy is the mixture ``(1 - eps) * softmax(logits) + eps / A``, so
+      every action keeps probability ``>= eps / A`` (the greedy action is unchanged). Entropy
+      regularisation alone does not keep an action that is penalised almost everywhere
+      (Minecraft's GET/USE, Sapientino's BEEP) alive until the one cell where it pays is found:
+      the entropy stays high on the harmless moves.
+    - ``dfa_heads``: one policy and value output layer per DFA state (the observation's
+      trailing one-hot block, :attr:`rbil_jax.BoltWrapper.dfa_one_hot_size`, selects it; with
+      several goals the selected heads add up), as QRM keeps one Q-function per reward-machine
+      state (Icarte et al. 2018). With one shared output layer, what a stage teaches (never USE
+      on the way to the iron) overwrites the next stage's behaviour (USE at the factory).
+
     Raises:
       ValueError: a non-positive size, a batch not divisible by ``num_minibatches``, fewer
         timesteps than one update, a rate/coefficient out of range, an unknown activation.
@@ -74,6 +88,8 @@ class PPOConfig:
     anneal_lr: bool = True
     activation: str = "tanh"
     hidden_sizes: tuple[int, ...] = (64, 64)
+    action_eps: float = 0.0
+    dfa_heads: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -105,6 +121,8 @@ class PPOConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
+        if not (np.isfinite(self.action_eps) and 0.0 <= self.action_eps < 1.0):
+            raise ValueError(f"action_eps must be in [0, 1), got {self.action_eps}")
         for name in ("ent_coef", "vf_coef"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -133,8 +151,8 @@ class PPOConfig:
 PRESETS: dict[str, PPOConfig] = {
     # Measured with the pipeline's bolt (progress shaping, goal reward 30, terminate on accept),
     # judged by the true DFA; figures and machine in benchmarks/RESULTS.md (pipeline section).
-    # The variant-A presets reach >= 0.95 success on every seed tried; the variant-B presets
-    # (sapientino-diff, minecraft-diff, breakout-ball) do not yet reach the goals.
+    # The variant-B learners (turning robots, a ball) need per-DFA-state heads and an action
+    # floor (see PPOConfig): without them PPO learns the first stage of the task and stops.
     "default": PPOConfig(),
     "sapientino-omni": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=1_000_000, lr=1e-3, ent_coef=0.05,
@@ -142,7 +160,7 @@ PRESETS: dict[str, PPOConfig] = {
     ),
     "sapientino-diff": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=2_000_000, lr=1e-3, ent_coef=0.05,
-        hidden_sizes=(128, 128),
+        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
     ),
     "minecraft-teleport": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=400_000, lr=1e-3, ent_coef=0.03,
@@ -150,7 +168,7 @@ PRESETS: dict[str, PPOConfig] = {
     ),
     "minecraft-diff": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=2_000_000, lr=1e-3, ent_coef=0.05,
-        hidden_sizes=(128, 128),
+        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
     ),
     "breakout-bullets": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=1_000_000, lr=1e-3, ent_coef=0.03,
@@ -158,7 +176,7 @@ PRESETS: dict[str, PPOConfig] = {
     ),
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=3_000_000, lr=1e-3, ent_coef=0.01,
-        hidden_sizes=(128, 128),
+        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
     ),
 }
 
@@ -183,6 +201,8 @@ class ActorCritic(nn.Module):
     num_actions: int
     hidden_sizes: Sequence[int] = (64, 64)
     activation: str = "tanh"
+    heads: int = 0
+    action_eps: float = 0.0
 
     @nn.compact
     def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -191,16 +211,17 @@ class ActorCritic(nn.Module):
         zeros = nn.initializers.zeros
         sizes = tuple(self.hidden_sizes)
         actor = [nn.Dense(h, kernel_init=hid, bias_init=zeros) for h in sizes]
+        k = max(self.heads, 1)
         actor.append(nn.Dense(
-            self.num_actions, kernel_init=nn.initializers.orthogonal(0.01), bias_init=zeros
+            self.num_actions * k, kernel_init=nn.initializers.orthogonal(0.01), bias_init=zeros
         ))
         critic = [nn.Dense(h, kernel_init=hid, bias_init=zeros) for h in sizes]
-        critic.append(nn.Dense(1, kernel_init=nn.initializers.orthogonal(1.0), bias_init=zeros))
+        critic.append(nn.Dense(k, kernel_init=nn.initializers.orthogonal(1.0), bias_init=zeros))
         if self.is_initializing():
             a, c = x, x
             for la, lc in zip(actor[:-1], critic[:-1], strict=True):
                 a, c = act(la(a)), act(lc(c))
-            return actor[-1](a), critic[-1](c)[..., 0]
+            return self._outputs(x, actor[-1](a), critic[-1](c))
         p = self.variables["params"]
         n = len(sizes)
         pa = [p[f"Dense_{i}"] for i in range(n + 1)]
@@ -215,12 +236,49 @@ class ActorCritic(nn.Module):
             a = act(a @ pa[i]["kernel"] + pa[i]["bias"])
             c = act(c @ pc[i]["kernel"] + pc[i]["bias"])
         logits = a @ pa[n]["kernel"] + pa[n]["bias"]
-        value = (c @ pc[n]["kernel"] + pc[n]["bias"])[..., 0]
+        value = c @ pc[n]["kernel"] + pc[n]["bias"]
+        return self._outputs(x, logits, value)
+
+    def _outputs(
+        self, x: jax.Array, logits: jax.Array, value: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """Select the heads (``logits float32[B, H * A]``, ``value float32[B, H]``) by the
+        trailing ``H``-wide one-hot of ``x``, then mix in ``action_eps``."""
+        if self.heads:
+            gate = x[..., -self.heads:]
+            logits = jnp.einsum(
+                "...h,...ha->...a", gate,
+                logits.reshape(logits.shape[:-1] + (self.heads, self.num_actions)),
+            )
+            value = jnp.sum(gate * value, axis=-1)
+        else:
+            value = value[..., 0]
+        if self.action_eps > 0:
+            e = self.action_eps
+            logits = jnp.logaddexp(
+                jax.nn.log_softmax(logits) + np.log1p(-e), np.log(e / self.num_actions)
+            )
         return logits, value
 
 
-def make_network(config: PPOConfig, num_actions: int) -> ActorCritic:
-    return ActorCritic(num_actions, config.hidden_sizes, config.activation)
+def make_network(config: PPOConfig, num_actions: int, env: Any = None) -> ActorCritic:
+    """The actor-critic of ``config`` for ``num_actions`` actions; with ``config.dfa_heads``,
+    one output head per DFA state of ``env``'s bolt (``env.dfa_one_hot_size``).
+
+    Raises:
+      ValueError: ``dfa_heads`` with an env that has no bolt.
+    """
+    heads = 0
+    if config.dfa_heads:
+        heads = int(getattr(env, "dfa_one_hot_size", 0) or 0)
+        if heads < 1:
+            raise ValueError(
+                "PPOConfig.dfa_heads needs an env with a restraining bolt (a BoltWrapper, "
+                f"whose observation ends with the DFA-state one-hot); got {type(env).__name__}"
+            )
+    return ActorCritic(
+        num_actions, config.hidden_sizes, config.activation, heads, config.action_eps
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -441,7 +499,7 @@ def make_train(
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")
     n_actions = int(space.n)
-    network = make_network(config, n_actions)
+    network = make_network(config, n_actions, env)
     n_env, n_steps = config.num_envs, config.num_steps
     n_updates_total = config.num_updates
     sharding = _env_sharding(n_env, devices)
@@ -776,7 +834,7 @@ def evaluate(
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     if max_steps is None:
         max_steps = int(getattr(params, "max_steps_in_episode", 1000))
-    network = make_network(config, int(env.action_space(params).n))
+    network = make_network(config, int(env.action_space(params).n), env)
     if judge is not None:
         from rbil_jax.bolt import align_dfa, fluent_bits
 

@@ -229,6 +229,28 @@ def test_potential_values():
     np.testing.assert_allclose(potentials(accepting_start, 1.0), [0.0])
 
 
+def test_potentials_count_only_the_symbols_the_env_can_emit():
+    """make_bridge: over every valuation, ``wood & iron & factory`` in one step accepts from
+    anywhere (flat potentials); over one-event symbols the stages are 0, 1 or 2 items away."""
+    from rbil_jax.automata.dfa import distance_to_accept
+    from rbil_jax.bolt import feasible_symbols
+    from rbil_jax.envs.base import make
+    from rbil_jax.envs.minecraft import TASKS
+
+    dfa = TASKS["make_bridge"].dfa()
+    env, _ = make("minecraft-diff")
+    assert env.exclusive_fluents
+    symbols = feasible_symbols(env, len(env.fluent_names))
+    assert symbols == [0, 1, 2, 4, 8, 16, 32]
+    assert sorted(distance_to_accept(dfa).tolist()) == [0, 1, 1, 1, 1]
+    assert sorted(distance_to_accept(dfa, symbols).tolist()) == [0, 1, 2, 2, 3]
+    np.testing.assert_allclose(sorted(potentials(dfa, 30.0, symbols)), [0, 10, 10, 20, 30])
+    # the wrapper reads the env's flag
+    tables = BoltWrapper(env, RestrainingBolt([(dfa, 30.0)])).tables
+    np.testing.assert_allclose(sorted(np.asarray(tables.potential[0])), [0, 10, 10, 20, 30])
+    assert feasible_symbols(Corridor(), 2) is None
+
+
 def test_shaping_step_values():
     gamma = 0.9
     env = BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)], gamma=gamma))

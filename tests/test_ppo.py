@@ -70,6 +70,8 @@ def toy_result(toy_train):
         (dict(hidden_sizes=(64, 0)), "hidden_sizes"),
         (dict(clip_eps=0.0), "clip_eps"),
         (dict(ent_coef=-0.1), "ent_coef"),
+        (dict(action_eps=1.0), "action_eps"),
+        (dict(action_eps=-0.1), "action_eps"),
     ],
 )
 def test_config_validation(changes, match):
@@ -86,6 +88,69 @@ def test_config_derived_sizes_and_presets():
     assert all(isinstance(p, PPOConfig) for p in PRESETS.values())
     with pytest.raises(ValueError, match="PPOConfig"):
         make_train({"num_envs": 4}, toy_env())
+
+
+# ------------------------------------------------------------------------------ network options
+
+
+def test_action_eps_floors_every_action_and_keeps_the_greedy_one():
+    from rbil_jax.ppo import make_network
+
+    env = toy_env()
+    obs = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(KEY0, 8), None)[0]
+    plain = make_network(TOY, env.num_actions, env)
+    mixed = make_network(TOY.replace(action_eps=0.3), env.num_actions, env)
+    p = plain.init(KEY0, obs)
+    # a sharp policy: scale the policy head so softmax is nearly one-hot
+    head = f"Dense_{len(TOY.hidden_sizes)}"
+    p = jax.tree_util.tree_map(lambda x: x, p)
+    p["params"][head]["kernel"] = p["params"][head]["kernel"] * 1e4
+    lp, vp = plain.apply(p, obs)
+    lm, vm = mixed.apply(p, obs)
+    probs = jax.nn.softmax(lm)
+    n = env.num_actions
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
+    assert float(probs.min()) >= 0.3 / n - 1e-6
+    np.testing.assert_allclose(probs, 0.7 * jax.nn.softmax(lp) + 0.3 / n, atol=1e-5)
+    np.testing.assert_array_equal(jnp.argmax(lm, -1), jnp.argmax(lp, -1))
+    np.testing.assert_allclose(vm, vp)
+
+
+def test_dfa_heads_select_the_head_of_the_dfa_state():
+    from rbil_jax.ppo import make_network
+
+    env = toy_env()
+    q = env.dfa_one_hot_size
+    assert q == env.tables.n_states[0]
+    net = make_network(TOY.replace(dfa_heads=True), env.num_actions, env)
+    obs0 = env.reset(KEY0)[0]
+    obs = jnp.stack([obs0.at[-q:].set(jax.nn.one_hot(i, q)) for i in range(q)])
+    p = net.init(KEY0, obs)
+    n = len(TOY.hidden_sizes)
+    head, vhead = p["params"][f"Dense_{n}"], p["params"][f"Dense_{2 * n + 1}"]
+    assert head["kernel"].shape[-1] == q * env.num_actions and vhead["kernel"].shape[-1] == q
+    logits, value = net.apply(p, obs)
+    # move head 1 only: the logits and value of DFA state 1 change, the others do not
+    head["bias"] = head["bias"].at[env.num_actions:2 * env.num_actions].add(5.0)
+    vhead["bias"] = vhead["bias"].at[1].add(5.0)
+    logits2, value2 = net.apply(p, obs)
+    changed = np.any(np.abs(np.asarray(logits2 - logits)) > 1e-3, axis=-1)
+    np.testing.assert_array_equal(changed, np.arange(q) == 1)
+    np.testing.assert_allclose(np.asarray(value2 - value), 5.0 * (np.arange(q) == 1), atol=1e-5)
+    # it trains (jit) and the evaluation rebuilds the same network from the env
+    cfg = TOY.replace(dfa_heads=True, action_eps=0.05)
+    res = jax.jit(make_train(cfg, env))(KEY0)
+    ev = evaluate(env, None, res.params, cfg, KEY0, num_episodes=16)
+    assert np.isfinite(ev["mean_return"])
+
+
+def test_dfa_heads_need_a_bolt():
+    from rbil_jax.ppo import make_network
+
+    with pytest.raises(ValueError, match="restraining bolt"):
+        make_network(TOY.replace(dfa_heads=True), 3, Corridor())
+    with pytest.raises(ValueError, match="restraining bolt"):
+        make_train(TOY.replace(dfa_heads=True), Corridor())
 
 
 # ------------------------------------------------------------------------------ learning

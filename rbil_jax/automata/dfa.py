@@ -545,10 +545,15 @@ def equivalent(
     return True, None
 
 
-def distance_to_accept(dfa: DFA) -> np.ndarray:
+def distance_to_accept(dfa: DFA, symbols: Sequence[int] | None = None) -> np.ndarray:
     """``int32[Q]``: the fewest symbols from each state to an accepting state (0 on accepting
-    states); ``-1`` marks sinks, states from which no accepting state can be reached."""
+    states); ``-1`` marks sinks, states from which no accepting state can be reached.
+
+    ``symbols``: only these symbols (columns of ``dfa.transitions``) are read, e.g. the
+    symbols an environment can emit (one fluent at a time); default all."""
     t = np.asarray(dfa.transitions)
+    if symbols is not None:
+        t = t[:, np.asarray(list(symbols), np.int64)]
     n = t.shape[0]
     preds = [set() for _ in range(n)]
     for q in range(n):

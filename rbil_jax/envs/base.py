@@ -98,6 +98,9 @@ class Environment:
     """Base class of rbil_jax environments (gymnax >= 1.0 API plus the bolt's sensors)."""
 
     fluent_names: tuple[str, ...] = ()
+    #: True if at most one fluent is true on any transition (one event per step); the bolt's
+    #: shaping then measures DFA distances over those symbols only
+    exclusive_fluents: bool = False
 
     @property
     def name(self) -> str:

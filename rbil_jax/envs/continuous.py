@@ -164,6 +164,7 @@ class ContinuousSapientino(Env):
         self.rows, self.cols = (int(v) for v in self.grid.shape)
         colors = S.resolved_task_colors(grid)
         self.fluent_names: tuple[str, ...] = S.fluent_names_for(grid)
+        self.exclusive_fluents = True  # at most one beep event per step
         self._cell_fluent = np.asarray(S._cell_fluent(params.grid_map, colors))
         if not (0 <= params.start_x <= self.cols and 0 <= params.start_y <= self.rows):
             raise ValueError(

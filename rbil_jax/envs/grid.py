@@ -253,6 +253,7 @@ class GridEnv(Environment):
     VARIANTS: tuple[str, ...] = ()
     HEADING_VARIANT: str = "diff"
     PARAMS: type = object
+    exclusive_fluents = True  # one GET/USE/BEEP event per step
 
     def __init__(self, variant: str, **param_overrides: Any):
         if variant not in self.VARIANTS:
