@@ -55,6 +55,7 @@ BENCHMARKS = [
     "env_throughput",
     "ppo_throughput",
     "shaping",
+    "presets",
     "pipeline",
     "scaling",
 ]

@@ -236,6 +236,10 @@ GOALS: list[tuple[str, str, str]] = [
     ("ppo_vs_purejaxrl", "ppo_throughput",
      "our PPO >= 1.2x PureJaxRL env steps/s at equal return (Breakout-MinAtar)"),
     ("bolt_overhead", "ppo_throughput", "restraining-bolt overhead on PPO steps/s <= 10%"),
+    ("presets_variant_a", "presets",
+     "PPO + true bolt, variant A (sapientino-omni, minecraft-teleport, breakout-bullets) >= 0.95"),
+    ("presets_variant_b", "presets",
+     "PPO + true bolt, variant B (sapientino-diff, minecraft-diff >= 0.95; breakout-ball >= 0.9)"),
     ("pipeline_sapientino", "pipeline", "`rbil run sapientino` <= 2 min"),
     ("pipeline_minecraft", "pipeline", "`rbil run minecraft` <= 2 min"),
     ("pipeline_breakout", "pipeline", "`rbil run breakout` <= 10 min"),
@@ -405,12 +409,34 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+PRESET_GOALS = {
+    "presets_variant_a": {"sapientino-omni": 0.95, "minecraft-teleport": 0.95,
+                          "breakout-bullets": 0.95},
+    "presets_variant_b": {"sapientino-diff": 0.95, "minecraft-diff": 0.95, "breakout-ball": 0.9},
+}
+
+
+def _goals_presets(r: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = {p["env"]: p for p in r.get("presets", [])}
+    out = []
+    for gid, limits in PRESET_GOALS.items():
+        got = {e: rows[e]["success_sampled"] for e in limits if e in rows}
+        if len(got) < len(limits):
+            out.append(goal(gid, "not measured yet", None))
+            continue
+        fig = ", ".join(f"{e} {v:.3f} ({rows[e]['env_steps']:,} steps, {rows[e]['wall_s']:.0f} s)"
+                        for e, v in got.items())
+        out.append(goal(gid, fig, all(got[e] >= lim for e, lim in limits.items())))
+    return out
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,
     "env_throughput": _goals_env,
     "ppo_throughput": _goals_ppo,
     "pipeline": _goals_pipeline,
+    "presets": _goals_presets,
 }
 
 

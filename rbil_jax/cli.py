@@ -94,10 +94,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rbil_jax.automata.traces import TraceSet
     from rbil_jax.imitation import ImitationConfig, imitate
 
-    options = {
-        "seed": args.seed, "algorithm": args.algorithm, "oracle": args.oracle,
-        "passive": args.passive, "quick": args.quick,
-    }
+    options = {"seed": args.seed, "quick": args.quick}
+    for name in ("algorithm", "oracle", "passive", "trace_stop"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
     if args.prefixes is not None:
         options["prefixes"] = args.prefixes
     if args.task:
@@ -158,17 +158,23 @@ def build_parser() -> argparse.ArgumentParser:
         description="Imitation learning over heterogeneous agents with restraining bolts.",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    from rbil_jax.imitation import ALGORITHMS, GAMES, ORACLES
+    from rbil_jax.imitation import ALGORITHMS, GAMES, ORACLES, ImitationConfig
 
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
     r.add_argument("game", choices=sorted(GAMES))
     r.add_argument("--out", help="output folder (default runs/<game>-<time>)")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--algorithm", choices=ALGORITHMS, default="rpni")
-    r.add_argument("--oracle", choices=ORACLES, default="open",
-                   help="L*'s oracle (with --algorithm lstar); open is the paper's")
-    r.add_argument("--passive", choices=("rpni", "edsm", "sat"), default="rpni",
-                   help="the passive model behind --oracle hybrid")
+    defaults = ImitationConfig()
+    r.add_argument("--algorithm", choices=ALGORITHMS,
+                   help=f"the DFA learner (default {defaults.algorithm})")
+    r.add_argument("--oracle", choices=ORACLES,
+                   help=f"L*'s oracle (with --algorithm lstar; default {defaults.oracle}, the "
+                   "paper's)")
+    r.add_argument("--passive", choices=("rpni", "edsm", "sat"),
+                   help=f"the passive model behind --oracle hybrid (default {defaults.passive})")
+    r.add_argument("--trace-stop", dest="trace_stop", choices=("accept_or_fail", "accept"),
+                   help="where collected episodes stop: at the goal or the first failure, or "
+                   f"at the goal only (default {defaults.trace_stop})")
     r.add_argument("--prefixes", dest="prefixes", action="store_true", default=None,
                    help="label every prefix of each episode too (default)")
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",

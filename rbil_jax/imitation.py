@@ -100,7 +100,12 @@ class ImitationConfig:
       fail_reward: the bolt's reward on entering a rejecting sink.
       terminate_on: the training bolts' termination (``"accept"``: a failed episode runs on in
         the sink until the horizon, so failing is never a shortcut out of the step costs).
-        Trace collection and evaluation always stop at acceptance or failure.
+        Evaluation always stops at acceptance or failure.
+      trace_stop: where the collected (and held-out) episodes stop: ``"accept"`` (default:
+        at the goal or the horizon; they run on after a failure, so the
+        negatives show what follows a wrong step: without them nothing in the data tells
+        "green; blue" apart from "red; green; blue", RPNI merges the two and the learner takes
+        the shortcut, measured) or ``"accept_or_fail"`` (also at the first failure).
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_ppo, learner_ppo: ``PPOConfig`` field overrides on the env's preset.
@@ -123,6 +128,7 @@ class ImitationConfig:
     shaping: str = "progress"
     fail_reward: float = 0.0
     terminate_on: str = "accept"
+    trace_stop: str = "accept"
     eval_episodes: int = 1000
     heldout_episodes: int = 1000
     expert_ppo: dict = dataclasses.field(default_factory=dict)
@@ -145,6 +151,10 @@ class ImitationConfig:
             raise ValueError(f"unknown oracle {self.oracle!r}; valid: {list(ORACLES)}")
         if self.shaping not in ("progress", "potential", "none"):
             raise ValueError(f"unknown shaping {self.shaping!r}; valid: progress, potential, none")
+        if self.trace_stop not in ("accept", "accept_or_fail"):
+            raise ValueError(
+                f"unknown trace_stop {self.trace_stop!r}; valid: accept, accept_or_fail"
+            )
         if self.terminate_on not in ("accept", "accept_or_fail"):
             raise ValueError(
                 f"unknown terminate_on {self.terminate_on!r}; valid: accept, accept_or_fail"
@@ -403,8 +413,8 @@ def collect_traces(
     eps[n - n_random :] = 1.0  # the last share plays uniformly at random
     network = make_network(pcfg, int(benv.action_space(params).n), benv)
     act = policy_actor(network, policy_params)
-    # each episode stops at the goal or at the first failure (same observations as training)
-    cenv = bolted(benv.env, true_dfa, cfg, pcfg.gamma, terminate_on="accept_or_fail")
+    # each episode stops at the goal (and, by default, at the first failure)
+    cenv = bolted(benv.env, true_dfa, cfg, pcfg.gamma, terminate_on=cfg.trace_stop)
     fl, lengths = rollout_fluents(cenv, params, act, key, n, horizon(params), eps)
     traces = TraceSet.from_episodes(
         fl, true_dfa, benv.fluent_names, prefixes=cfg.prefixes, drop_empty=True, lengths=lengths
@@ -432,11 +442,12 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> tuple[DFA, dict]:
 
 
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key) -> TraceSet:
-    """Traces of random variant-B play (each episode stopped by the true bolt), labelled by the
-    true DFA, with every prefix: the learned DFA's held-out test set."""
+    """Traces of random variant-B play (each episode stopped by the true bolt as
+    ``cfg.trace_stop`` says), labelled by the true DFA, with every prefix: the learned DFA's
+    held-out test set."""
     game = GAMES[cfg.game]
     env, params = make_env(game.learner_env, cfg.env_overrides)
-    benv = bolted(env, true_dfa, cfg, 0.99, terminate_on="accept_or_fail")
+    benv = bolted(env, true_dfa, cfg, 0.99, terminate_on=cfg.trace_stop)
     n = int(cfg.heldout_episodes)
     fl, lengths = rollout_fluents(
         benv, params, random_actor(int(benv.action_space(params).n)), key, n, horizon(params),
@@ -460,14 +471,21 @@ def train_learner(cfg: ImitationConfig, learned: DFA, key, checkpoint=None, prog
     )
 
 
-def verdict(cfg, benv, params, pcfg, policy_params, true_dfa, key) -> dict:
-    """Stage 5: learner episodes judged by the **true** DFA."""
+def verdict(cfg, benv, params, pcfg, policy_params, true_dfa, key, learned_dfa=None) -> dict:
+    """Stage 5: ``cfg.eval_episodes`` episodes of the policy as trained (sampled actions) judged
+    by the **true** DFA (``success_rate``); with ``learned_dfa`` the same episodes are also
+    judged by it (``success_rate_learned_dfa``: a gap shows a shortcut exploited);
+    ``success_rate_greedy``: argmax actions (a greedy policy can loop where the sampled one
+    gets out, or avoid the rare wrong action the sampled one takes)."""
     from rbil_jax.ppo import evaluate
 
-    return evaluate(
-        benv, params, policy_params, pcfg, key, num_episodes=cfg.eval_episodes, judge=true_dfa,
-        greedy=False,
-    )
+    n = cfg.eval_episodes
+    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
+    ev = evaluate(benv, params, policy_params, pcfg, key, num_episodes=n, judge=true_dfa,
+                  greedy=False, also_judge=also)
+    greedy = evaluate(benv, params, policy_params, pcfg, key, num_episodes=n, judge=true_dfa,
+                      greedy=True)
+    return {**ev, "policy": "sampled", "success_rate_greedy": greedy["success_rate"]}
 
 
 # --------------------------------------------------------------------------------------------
@@ -717,14 +735,13 @@ def imitate(
     # 5. verdict
     t0 = time.perf_counter()
     say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
-    ev = verdict(cfg, lenv, lparams, lpcfg, learner_params, true_dfa, keys[5])
-    # the same episodes (same key) judged by the learned DFA: a gap shows a shortcut exploited
-    ev_learned = verdict(cfg, lenv, lparams, lpcfg, learner_params, learned_dfa, keys[5])
+    ev = verdict(cfg, lenv, lparams, lpcfg, learner_params, true_dfa, keys[5], learned_dfa)
     timings["verdict"] = time.perf_counter() - t0
     data["learner"] = {
         **_trained(game_spec.learner_env, lpcfg, ev, lm),
         "judged_by": "true DFA",
-        "success_rate_learned_dfa": ev_learned["success_rate"],
+        "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
+        "success_rate_greedy": ev["success_rate_greedy"],
     }
     timings["total"] = float(sum(timings.values()))
     data["timings_s"] = timings
@@ -862,7 +879,9 @@ def summary(report: Report) -> str:
         ("equivalent to true DFA", f"{d['dfa']['equivalent']} (on the symbols the game "
                                    f"produces: {d['dfa']['equivalent_on_seen_symbols']})"),
         ("held-out accuracy", _fmt(d["dfa"]["heldout_accuracy"])),
-        ("learner success (true DFA)", _fmt(d["learner"]["success_rate"])),
+        ("learner success (true DFA)", _fmt(d["learner"]["success_rate"])
+         + f"  (greedy {_fmt(d['learner'].get('success_rate_greedy'))}, by the learned DFA "
+         f"{_fmt(d['learner'].get('success_rate_learned_dfa'))})"),
         ("learner mean steps to success",
          _fmt(d["learner"]["evaluation"].get("mean_steps_to_success"))),
         ("wall time per stage (s)", ", ".join(f"{k} {v:.1f}" for k, v in t.items())),

@@ -57,11 +57,15 @@ class PPOConfig:
     Two options beyond PureJaxRL's knobs, for learners behind a restraining bolt (both off by
     default; the variant-B presets turn them on, see :data:`PRESETS`):
 
-    - ``action_eps``: the policy is the mixture ``(1 - eps) * softmax(logits) + eps / A``, so
-      every action keeps probability ``>= eps / A`` (the greedy action is unchanged). Entropy
-      regularisation alone does not keep an action that is penalised almost everywhere
-      (Minecraft's GET/USE, Sapientino's BEEP) alive until the one cell where it pays is found:
-      the entropy stays high on the harmless moves.
+    - ``uniform_coef``: adds ``uniform_coef * CE(U, pi) = -uniform_coef * mean_a log pi(a|s)``
+      to the loss (``KL(U || pi)`` up to a constant): a log barrier whose gradient on an action
+      of probability ``p`` tends to ``-uniform_coef / A``, so no action's probability collapses
+      to 0. The entropy bonus does not do this (its gradient on such an action is ``~ p log p``,
+      and the turning robot keeps its entropy high by spinning in place while BEEP or USE, -1
+      almost everywhere, goes to 0 before the one cell where it pays is found). A mixture
+      ``(1 - eps) softmax + eps / A`` samples the rare action but learns it back slowly (the
+      gradient of its log-probability is ``~ softmax / mixture``): measured, it left
+      ``minecraft-diff`` at the factory with P(USE) at the floor.
     - ``dfa_heads``: one policy and value output layer per DFA state (the observation's
       trailing one-hot block, :attr:`rbil_jax.BoltWrapper.dfa_one_hot_size`, selects it; with
       several goals the selected heads add up), as QRM keeps one Q-function per reward-machine
@@ -88,7 +92,7 @@ class PPOConfig:
     anneal_lr: bool = True
     activation: str = "tanh"
     hidden_sizes: tuple[int, ...] = (64, 64)
-    action_eps: float = 0.0
+    uniform_coef: float = 0.0
     dfa_heads: bool = False
 
     def __post_init__(self):
@@ -121,9 +125,7 @@ class PPOConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
-        if not (np.isfinite(self.action_eps) and 0.0 <= self.action_eps < 1.0):
-            raise ValueError(f"action_eps must be in [0, 1), got {self.action_eps}")
-        for name in ("ent_coef", "vf_coef"):
+        for name in ("ent_coef", "vf_coef", "uniform_coef"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v}")
@@ -151,8 +153,9 @@ class PPOConfig:
 PRESETS: dict[str, PPOConfig] = {
     # Measured with the pipeline's bolt (progress shaping, goal reward 30, terminate on accept),
     # judged by the true DFA; figures and machine in benchmarks/RESULTS.md (pipeline section).
-    # The variant-B learners (turning robots, a ball) need per-DFA-state heads and an action
-    # floor (see PPOConfig): without them PPO learns the first stage of the task and stops.
+    # The variant-B learners (turning robots, a ball) need per-DFA-state heads and the uniform
+    # cross-entropy term (see PPOConfig): without them PPO learns one stage of the task and
+    # stops (benchmarks/presets.py measures the ablation).
     "default": PPOConfig(),
     "sapientino-omni": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=1_000_000, lr=1e-3, ent_coef=0.05,
@@ -160,15 +163,15 @@ PRESETS: dict[str, PPOConfig] = {
     ),
     "sapientino-diff": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=2_000_000, lr=1e-3, ent_coef=0.05,
-        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.03,
     ),
     "minecraft-teleport": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=400_000, lr=1e-3, ent_coef=0.03,
         hidden_sizes=(128, 128),
     ),
     "minecraft-diff": PPOConfig(
-        num_envs=128, num_steps=64, total_timesteps=2_000_000, lr=1e-3, ent_coef=0.05,
-        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
+        num_envs=128, num_steps=64, total_timesteps=3_000_000, lr=1e-3, ent_coef=0.05,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.03,
     ),
     "breakout-bullets": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=1_000_000, lr=1e-3, ent_coef=0.03,
@@ -176,7 +179,7 @@ PRESETS: dict[str, PPOConfig] = {
     ),
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=3_000_000, lr=1e-3, ent_coef=0.01,
-        hidden_sizes=(128, 128), dfa_heads=True, action_eps=0.1,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.03,
     ),
 }
 
@@ -202,7 +205,6 @@ class ActorCritic(nn.Module):
     hidden_sizes: Sequence[int] = (64, 64)
     activation: str = "tanh"
     heads: int = 0
-    action_eps: float = 0.0
 
     @nn.compact
     def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -243,7 +245,7 @@ class ActorCritic(nn.Module):
         self, x: jax.Array, logits: jax.Array, value: jax.Array
     ) -> tuple[jax.Array, jax.Array]:
         """Select the heads (``logits float32[B, H * A]``, ``value float32[B, H]``) by the
-        trailing ``H``-wide one-hot of ``x``, then mix in ``action_eps``."""
+        trailing ``H``-wide one-hot of ``x``."""
         if self.heads:
             gate = x[..., -self.heads:]
             logits = jnp.einsum(
@@ -253,11 +255,6 @@ class ActorCritic(nn.Module):
             value = jnp.sum(gate * value, axis=-1)
         else:
             value = value[..., 0]
-        if self.action_eps > 0:
-            e = self.action_eps
-            logits = jnp.logaddexp(
-                jax.nn.log_softmax(logits) + np.log1p(-e), np.log(e / self.num_actions)
-            )
         return logits, value
 
 
@@ -276,9 +273,7 @@ def make_network(config: PPOConfig, num_actions: int, env: Any = None) -> ActorC
                 "PPOConfig.dfa_heads needs an env with a restraining bolt (a BoltWrapper, "
                 f"whose observation ends with the DFA-state one-hot); got {type(env).__name__}"
             )
-    return ActorCritic(
-        num_actions, config.hidden_sizes, config.activation, heads, config.action_eps
-    )
+    return ActorCritic(num_actions, config.hidden_sizes, config.activation, heads)
 
 
 # --------------------------------------------------------------------------------------------
@@ -617,6 +612,9 @@ def make_train(
         entropy = -jnp.sum(probs * logp_all, axis=-1).mean()
         approx_kl = ((ratio - 1.0) - log_ratio).mean()
         total = pg + config.vf_coef * v_loss - config.ent_coef * entropy
+        if config.uniform_coef:
+            # cross-entropy from the uniform distribution: -(1/A) sum_a log pi(a|s)
+            total = total - config.uniform_coef * logp_all.mean()
         return total, (pg, v_loss, entropy, approx_kl)
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
@@ -809,6 +807,7 @@ def evaluate(
     judge: Any = None,
     greedy: bool = True,
     max_steps: int | None = None,
+    also_judge: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Roll out ``num_episodes`` episodes of the policy in one jitted, vmapped call.
 
@@ -821,6 +820,8 @@ def evaluate(
         DFA is accepting after the last transition).
       greedy: argmax actions (else sampled).
       max_steps: rollout horizon (default ``params.max_steps_in_episode``, else 1000).
+      also_judge: ``{name: DFA}``, more judges of the same episodes (one rollout): each adds
+        ``"success_rate_<name>"`` (e.g. the learned DFA beside the true one).
 
     Returns:
       ``{"success_rate", "mean_steps_to_success", "mean_return", "mean_length", "episodes"}``;
@@ -835,12 +836,17 @@ def evaluate(
     if max_steps is None:
         max_steps = int(getattr(params, "max_steps_in_episode", 1000))
     network = make_network(config, int(env.action_space(params).n), env)
-    if judge is not None:
+    judges = {} if judge is None else {"": judge}
+    for name, d in (also_judge or {}).items():
+        if not name or name in judges:
+            raise ValueError(f"also_judge names must be distinct and non-empty, got {name!r}")
+        judges[name] = d
+    if judges:
         from rbil_jax.bolt import align_dfa, fluent_bits
 
         if not hasattr(env, "fluent_names"):
             raise ValueError("judging with a DFA needs an env with fluent_names/fluents(state)")
-        jd = align_dfa(judge, env.fluent_names).jax()
+        jds = {k: align_dfa(d, env.fluent_names).jax() for k, d in judges.items()}
     v_reset = jax.vmap(env.reset_env, in_axes=(0, None))
     v_step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     v_trunc = jax.vmap(env.is_truncated, in_axes=(0, None))
@@ -849,7 +855,7 @@ def evaluate(
     def rollout(key, policy_params):
         key, k_reset = jax.random.split(key)
         obs, state = v_reset(jax.random.split(k_reset, n), params)
-        q0 = jnp.full(n, jd.initial if judge is not None else 0, jnp.int32)
+        q0 = {k: jnp.full(n, jd.initial, jnp.int32) for k, jd in jds.items()} if judges else {}
         carry = dict(
             obs=_flat(obs, 1), state=state, key=key, t=jnp.int32(0),
             done=jnp.zeros(n, bool), ret=jnp.zeros(n, jnp.float32),
@@ -871,9 +877,9 @@ def evaluate(
             ended = jnp.logical_or(jnp.asarray(term, bool), v_trunc(state, params))
             r = jnp.asarray(info.get("unshaped_reward", reward), jnp.float32)
             q = c["q"]
-            if judge is not None:
+            if judges:
                 sym = fluent_bits(jax.vmap(env.fluents)(state))
-                q = jnp.where(active, jd.transitions[q, sym], q)
+                q = {k: jnp.where(active, jds[k].transitions[q[k], sym], q[k]) for k in q}
 
             def keep(new, old):
                 m = active.reshape(active.shape + (1,) * (new.ndim - 1))
@@ -890,15 +896,20 @@ def evaluate(
             )
 
         c = jax.lax.while_loop(cond, body, carry)
-        success = jd.accepting[c["q"]] if judge is not None else jnp.zeros(n, bool)
-        return success, c["ret"], c["length"]
+        verdicts = {k: jds[k].accepting[q] for k, q in c["q"].items()}
+        return verdicts, c["ret"], c["length"]
 
-    success, ret, length = jax.device_get(jax.jit(rollout)(key, policy_params))
+    verdicts, ret, length = jax.device_get(jax.jit(rollout)(key, policy_params))
+    success = verdicts.get("", np.zeros(n, bool))
     succ_len = length[success]
-    return {
+    out = {
         "success_rate": float(success.mean()),
         "mean_steps_to_success": float(succ_len.mean()) if succ_len.size else float("nan"),
         "mean_return": float(ret.mean()),
         "mean_length": float(length.mean()),
         "episodes": n,
     }
+    for k, v in verdicts.items():
+        if k:
+            out[f"success_rate_{k}"] = float(v.mean())
+    return out

@@ -45,6 +45,7 @@ OWN_KEYS = {
     "ppo_throughput": {"ours", "ours_bolt", "purejaxrl", "bolt_overhead", "goals"},
     "scaling": {"env_scaling", "ppo_num_envs", "ppo_seeds", "sizes", "plot"},
     "shaping": {"runs"},
+    "presets": {"presets", "ablation"},
     "pipeline": {"games", "runs", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}

@@ -70,8 +70,7 @@ def toy_result(toy_train):
         (dict(hidden_sizes=(64, 0)), "hidden_sizes"),
         (dict(clip_eps=0.0), "clip_eps"),
         (dict(ent_coef=-0.1), "ent_coef"),
-        (dict(action_eps=1.0), "action_eps"),
-        (dict(action_eps=-0.1), "action_eps"),
+        (dict(uniform_coef=-0.1), "uniform_coef"),
     ],
 )
 def test_config_validation(changes, match):
@@ -93,27 +92,29 @@ def test_config_derived_sizes_and_presets():
 # ------------------------------------------------------------------------------ network options
 
 
-def test_action_eps_floors_every_action_and_keeps_the_greedy_one():
-    from rbil_jax.ppo import make_network
+def test_uniform_coef_keeps_rare_actions_alive():
+    """The uniform cross-entropy term: on a policy that has all but stopped using an action,
+    its gradient raises that action's logit at a rate that does not vanish with the
+    probability (the entropy bonus's does)."""
+    import optax
 
+    def loss(logits, uniform, ent):
+        lp = jax.nn.log_softmax(logits)
+        entropy = -jnp.sum(jnp.exp(lp) * lp)
+        return -ent * entropy - uniform * lp.mean()
+
+    logits = jnp.array([5.0, 5.0, -10.0])  # P(action 2) ~ 1.5e-7
+    g_uniform = jax.grad(loss)(logits, 0.03, 0.0)
+    g_entropy = jax.grad(loss)(logits, 0.0, 0.03)
+    np.testing.assert_allclose(-g_uniform[2], 0.03 / 3, rtol=1e-4)  # -(uniform/A)(1 - A p)
+    assert abs(float(g_entropy[2])) < 1e-4
+    # and in PPO: the coefficient changes the update, and 0 leaves the baseline loss unchanged
     env = toy_env()
-    obs = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(KEY0, 8), None)[0]
-    plain = make_network(TOY, env.num_actions, env)
-    mixed = make_network(TOY.replace(action_eps=0.3), env.num_actions, env)
-    p = plain.init(KEY0, obs)
-    # a sharp policy: scale the policy head so softmax is nearly one-hot
-    head = f"Dense_{len(TOY.hidden_sizes)}"
-    p = jax.tree_util.tree_map(lambda x: x, p)
-    p["params"][head]["kernel"] = p["params"][head]["kernel"] * 1e4
-    lp, vp = plain.apply(p, obs)
-    lm, vm = mixed.apply(p, obs)
-    probs = jax.nn.softmax(lm)
-    n = env.num_actions
-    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
-    assert float(probs.min()) >= 0.3 / n - 1e-6
-    np.testing.assert_allclose(probs, 0.7 * jax.nn.softmax(lp) + 0.3 / n, atol=1e-5)
-    np.testing.assert_array_equal(jnp.argmax(lm, -1), jnp.argmax(lp, -1))
-    np.testing.assert_allclose(vm, vp)
+    base = jax.jit(make_train(TOY.replace(total_timesteps=16 * 16 * 2), env))(KEY0)
+    more = jax.jit(make_train(TOY.replace(total_timesteps=16 * 16 * 2, uniform_coef=0.5), env))(
+        KEY0)
+    diff = optax.tree.norm(jax.tree.map(lambda a, b: a - b, base.params, more.params))
+    assert float(diff) > 1e-4
 
 
 def test_dfa_heads_select_the_head_of_the_dfa_state():
@@ -138,7 +139,7 @@ def test_dfa_heads_select_the_head_of_the_dfa_state():
     np.testing.assert_array_equal(changed, np.arange(q) == 1)
     np.testing.assert_allclose(np.asarray(value2 - value), 5.0 * (np.arange(q) == 1), atol=1e-5)
     # it trains (jit) and the evaluation rebuilds the same network from the env
-    cfg = TOY.replace(dfa_heads=True, action_eps=0.05)
+    cfg = TOY.replace(dfa_heads=True, uniform_coef=0.03)
     res = jax.jit(make_train(cfg, env))(KEY0)
     ev = evaluate(env, None, res.params, cfg, KEY0, num_episodes=16)
     assert np.isfinite(ev["mean_return"])
@@ -176,6 +177,19 @@ def test_learns_toy_task(toy_train, toy_result):
     ev2 = evaluate(env, env.default_params, toy_result.params, TOY, jax.random.PRNGKey(5),
                    num_episodes=200, judge=a_then_b(("b", "a")))
     assert ev2["success_rate"] == ev["success_rate"]
+    # several judges, one rollout: each judge's rate equals its own evaluation's
+    from toy_corridor import eventually_a
+
+    ev3 = evaluate(env, env.default_params, toy_result.params, TOY, jax.random.PRNGKey(5),
+                   num_episodes=200, judge=a_then_b(),
+                   also_judge={"a": eventually_a(), "same": a_then_b()})
+    alone = evaluate(env, env.default_params, toy_result.params, TOY, jax.random.PRNGKey(5),
+                     num_episodes=200, judge=eventually_a())
+    assert ev3["success_rate"] == ev3["success_rate_same"] == ev["success_rate"]
+    assert ev3["success_rate_a"] == alone["success_rate"]
+    with pytest.raises(ValueError, match="also_judge"):
+        evaluate(env, None, toy_result.params, TOY, KEY0, num_episodes=4, judge=a_then_b(),
+                 also_judge={"": a_then_b()})
 
 
 def test_untrained_policy_evaluates_poorly(toy_train):

@@ -1,0 +1,122 @@
+"""PPO presets with the TRUE task bolt, every variant of the three games, and the variant-B
+ablation of the two network options (``PPOConfig.dfa_heads``, ``PPOConfig.uniform_coef``).
+
+For each env of ``rbil_jax.ppo.PRESETS``: PPO with its preset and the pipeline's bolt (progress
+shaping, goal reward 30, terminate on acceptance) on the game's default task, then 1000
+evaluation episodes judged by the true DFA (the sampled policy, as trained: the goal's figure;
+and greedy). Figures: success, env steps,
+wall time (compile included). The ablation trains ``sapientino-diff`` and ``minecraft-diff``
+with each option off in turn.
+
+    python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
+    python -m benchmarks.presets --quick    # sapientino-diff and minecraft-diff presets only
+    python -m benchmarks.presets --smoke    # tiny budgets (plumbing only)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+
+from benchmarks.common import md_table, write_result
+
+NAME = "presets"
+ENVS = {  # env -> game
+    "sapientino-omni": "sapientino", "sapientino-diff": "sapientino",
+    "minecraft-teleport": "minecraft", "minecraft-diff": "minecraft",
+    "breakout-bullets": "breakout", "breakout-ball": "breakout",
+}
+GOALS = {  # issue 5: success judged by the true DFA on 1000 episodes
+    "sapientino-omni": 0.95, "sapientino-diff": 0.95, "minecraft-teleport": 0.95,
+    "minecraft-diff": 0.95, "breakout-bullets": 0.95, "breakout-ball": 0.9,
+}
+ABLATION = {  # label -> PPOConfig overrides on the variant-B preset
+    "shared head, no uniform term": {"dfa_heads": False, "uniform_coef": 0.0},
+    "per-state heads only": {"uniform_coef": 0.0},
+    "uniform term only": {"dfa_heads": False},
+}
+
+
+def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
+    import rbil_jax.imitation as im
+    from rbil_jax.ppo import evaluate
+
+    cfg = im.ImitationConfig(game=ENVS[env_name], quick=smoke)
+    _, dfa = im.true_task(cfg)
+    env, params = im.make_env(env_name, {})
+    pcfg = im.ppo_config(env_name, overrides, smoke)
+    benv = im.bolted(env, dfa, cfg, pcfg.gamma)
+    t0 = time.perf_counter()
+    policy, _ = im.train_ppo(benv, params, pcfg, jax.random.PRNGKey(seed),
+                             chunk_updates=pcfg.num_updates)
+    wall = time.perf_counter() - t0
+    judge = im.bolted(env, dfa, cfg, pcfg.gamma, terminate_on="accept_or_fail")
+    n = 64 if smoke else 1000
+    key = jax.random.PRNGKey(seed + 1)
+    greedy = evaluate(judge, params, policy, pcfg, key, num_episodes=n, judge=dfa)
+    sampled = evaluate(judge, params, policy, pcfg, key, num_episodes=n, judge=dfa, greedy=False)
+    return {
+        "env": env_name, "task": cfg.task_name, "overrides": overrides,
+        "dfa_heads": pcfg.dfa_heads, "uniform_coef": pcfg.uniform_coef,
+        "env_steps": pcfg.num_updates * pcfg.batch_size, "wall_s": wall, "episodes": n,
+        "success_greedy": greedy["success_rate"], "success_sampled": sampled["success_rate"],
+        "mean_steps_to_success": sampled["mean_steps_to_success"],
+    }
+
+
+def run(quick: bool, smoke: bool = False) -> dict:
+    rows, ablation = [], []
+    envs = ["sapientino-diff", "minecraft-diff"] if quick else list(ENVS)
+    for env_name in envs:
+        print(f"== preset {env_name}", flush=True)
+        rows.append(run_one(env_name, {}, smoke))
+        print(f"   sampled {rows[-1]['success_sampled']:.3f} in {rows[-1]['wall_s']:.0f} s",
+              flush=True)
+    if not quick:
+        for env_name in ("sapientino-diff", "minecraft-diff"):
+            for label, over in ABLATION.items():
+                print(f"== ablation {env_name}: {label}", flush=True)
+                ablation.append({"label": label, **run_one(env_name, over, smoke)})
+                print(f"   sampled {ablation[-1]['success_sampled']:.3f}", flush=True)
+    return {"quick": quick, "smoke": smoke, "presets": rows, "ablation": ablation}
+
+
+def markdown(result: dict) -> str:
+    rows = [[r["env"], r["task"], f"{r['env_steps']:,}", f"{r['wall_s']:.0f}",
+             f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}", GOALS[r["env"]],
+             "met" if r["success_sampled"] >= GOALS[r["env"]] else "**not met**"]
+            for r in result["presets"]]
+    out = [
+        "## PPO presets with the true task bolt", "",
+        md_table(["env", "task", "env steps", "wall s", "success (sampled)", "success (greedy)",
+                  "goal", "met"], rows), "",
+        "Each preset of `rbil_jax.ppo.PRESETS`, one seed, with the pipeline's bolt on the TRUE "
+        "DFA (progress shaping, goal reward 30, terminate on acceptance); success judged by the "
+        "true DFA on the episodes counted in the JSON (1000), sampled (the goal's figure) and "
+        "greedy policy. Wall time includes compilation.",
+    ]
+    if result["ablation"]:
+        arows = [[r["env"], r["label"], r["dfa_heads"], r["uniform_coef"],
+                  f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}"]
+                 for r in result["ablation"]]
+        out += ["", "Variant-B ablation (the preset with one option off; the preset row above "
+                "has both on):", "",
+                md_table(["env", "run", "dfa_heads", "uniform_coef", "success (sampled)",
+                          "success (greedy)"], arows)]
+    return "\n".join(out)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--smoke", action="store_true")
+    a = p.parse_args()
+    result = run(a.quick, a.smoke)
+    write_result(NAME, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
