@@ -3,8 +3,9 @@
 Config: PureJaxRL's MinAtar PPO (64 envs x 128 steps, 4 epochs, 8 minibatches, lr 5e-3 annealed,
 relu 64x64, gamma 0.99, GAE 0.95, clip 0.2, ent 0.01, vf 0.5, grad norm 0.5), 1e6 env steps
 (``--quick``: 1e5). Env-steps/s exclude compilation (each train is lowered and compiled first,
-then the compiled call is timed; median of repeats). Final return = mean return of the episodes
-finished in the last update.
+then the compiled call is timed; median of repeats; the three runs take turns, one call each
+per round, so a drift of the machine's speed falls on all alike). Final return = mean return of
+the episodes finished in the last update.
 
 Three runs: (1) ``rbil_jax.ppo`` on the raw gymnax env; (2) the same behind a ``BoltWrapper``
 with a 3-state DFA "two bricks hit" (reward 1, shaping on, never terminates) over the user
@@ -41,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import machine_info, md_table, repeat_timing, write_result
+from benchmarks.common import machine_info, md_table, write_result
 
 NAME = "ppo_throughput"
 DEFAULT_PJR = Path("/work/bench/purejaxrl/purejaxrl")
@@ -58,32 +59,43 @@ def _steps(quick: bool, smoke: bool = False) -> int:
     return 2 * 64 * 128 if smoke else 100_000 if quick else 1_000_000
 
 
-def _time_ours(env, params, total: int, repeats: int) -> dict:
-    import jax
+class _Ours:
+    """One of our PPO runs, compiled once; :meth:`time_once` times one call (compile
+    excluded), :meth:`result` summarises the calls timed so far."""
 
-    from rbil_jax.ppo import PPOConfig, make_train
+    def __init__(self, env, params, total: int):
+        import jax
 
-    cfg = PPOConfig(total_timesteps=total, **CONFIG)
-    key = jax.random.PRNGKey(0)
-    t0 = time.perf_counter()
-    compiled = jax.jit(make_train(cfg, env, params)).lower(key).compile()
-    compile_s = time.perf_counter() - t0
-    out = {}
+        from rbil_jax.ppo import PPOConfig, make_train
 
-    def call():
-        out["r"] = jax.block_until_ready(compiled(key))
+        self.cfg = PPOConfig(total_timesteps=total, **CONFIG)
+        self.key = jax.random.PRNGKey(0)
+        t0 = time.perf_counter()
+        self.compiled = jax.jit(make_train(self.cfg, env, params)).lower(self.key).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.times: list[float] = []
+        self.out = None
 
-    timing = repeat_timing(call, repeats=repeats, warmup=0)
-    ret = np.asarray(out["r"].metrics["episode_return"])
-    steps = cfg.num_updates * cfg.batch_size
-    return {
-        "env_steps": steps,
-        "compile_s": compile_s,
-        "seconds": timing["median"],
-        "steps_per_s": steps / timing["median"],
-        "final_return": float(ret[-1]),
-        "timing": timing,
-    }
+    def time_once(self) -> None:
+        import jax
+
+        t0 = time.perf_counter()
+        self.out = jax.block_until_ready(self.compiled(self.key))
+        self.times.append(time.perf_counter() - t0)
+
+    def result(self) -> dict:
+        ret = np.asarray(self.out.metrics["episode_return"])
+        steps = self.cfg.num_updates * self.cfg.batch_size
+        med = float(np.median(self.times))
+        return {
+            "env_steps": steps,
+            "compile_s": self.compile_s,
+            "seconds": med,
+            "steps_per_s": steps / med,
+            "final_return": float(ret[-1]),
+            "timing": {"median": med, "min": min(self.times), "max": max(self.times),
+                       "repeats": len(self.times)},
+        }
 
 
 PJR_SCRIPT = r"""
@@ -133,6 +145,7 @@ print("RESULT " + json.dumps({"env_steps": int(steps), "compile_s": compile_s,
 
 
 def _time_purejaxrl(path: Path, python: Path, total: int, repeats: int) -> dict:
+    """PureJaxRL's run in a subprocess: ``repeats`` timed calls after one compile."""
     cfg = {**CONFIG, "total": total}
     cfg.pop("hidden_sizes")  # PureJaxRL's network is fixed at 64x64
     proc = subprocess.run(
@@ -144,15 +157,22 @@ def _time_purejaxrl(path: Path, python: Path, total: int, repeats: int) -> dict:
     if proc.returncode or not lines:
         raise RuntimeError(f"PureJaxRL run failed (rc {proc.returncode}):\n{proc.stderr[-3000:]}")
     r = json.loads(lines[-1][len("RESULT "):])
-    med = float(np.median(r["times"]))
+    return {**_pjr_summary([r]), "raw": r}
+
+
+def _pjr_summary(runs: list[dict]) -> dict:
+    """Merge PureJaxRL subprocess results (each its own compile and timed calls)."""
+    r = runs[-1]
+    times = [t for x in runs for t in x["times"]]
+    med = float(np.median(times))
     return {
         "env_steps": r["env_steps"],
         "compile_s": r["compile_s"],
         "seconds": med,
         "steps_per_s": r["env_steps"] / med,
         "final_return": r["final_return"],
-        "timing": {"median": med, "min": min(r["times"]), "max": max(r["times"]),
-                   "repeats": repeats},
+        "timing": {"median": med, "min": min(times), "max": max(times),
+                   "repeats": len(times)},
     }
 
 
@@ -178,17 +198,26 @@ def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None
 
     quick = quick or smoke
     total = _steps(quick, smoke)
-    repeats = 1 if smoke else 3
+    repeats = 1 if smoke else 5
     genv, gparams = gymnax.make("Breakout-MinAtar")
-    ours = _time_ours(genv, gparams, total, repeats)
     benv, bparams = bolted_breakout()
-    bolt = _time_ours(benv, bparams, total, repeats)
-    result = {"quick": quick, "smoke": smoke, "config": {**CONFIG, "total_timesteps": total},
-              "ours": ours, "ours_bolt": bolt}
+    bare, bolted = _Ours(genv, gparams, total), _Ours(benv, bparams, total)
     pjr_path = Path(purejaxrl or os.environ.get("PUREJAXRL_PATH") or DEFAULT_PJR)
     pjr_py = Path(competitor_python or os.environ.get("PUREJAXRL_PYTHON") or DEFAULT_PJR_PY)
-    if (pjr_path / "ppo.py").exists() and pjr_py.exists():
-        result["purejaxrl"] = _time_purejaxrl(pjr_path, pjr_py, total, repeats)
+    have_pjr = (pjr_path / "ppo.py").exists() and pjr_py.exists()
+    pjr_runs = []
+    # the three runs take turns, so that a drift of the machine's speed (other jobs, clock)
+    # falls on all of them alike: each round times bare, bolted and PureJaxRL once
+    for _ in range(repeats):
+        bare.time_once()
+        bolted.time_once()
+        if have_pjr:
+            pjr_runs.append(_time_purejaxrl(pjr_path, pjr_py, total, 1)["raw"])
+    ours, bolt = bare.result(), bolted.result()
+    result = {"quick": quick, "smoke": smoke, "config": {**CONFIG, "total_timesteps": total},
+              "ours": ours, "ours_bolt": bolt, "interleaved": True}
+    if have_pjr:
+        result["purejaxrl"] = _pjr_summary(pjr_runs)
         result["purejaxrl"]["path"] = str(pjr_path)
     else:
         print(f"PureJaxRL anchor skipped: need {pjr_path}/ppo.py and {pjr_py} "
@@ -225,7 +254,7 @@ def markdown(result: dict) -> str:
         "",
         "PureJaxRL's MinAtar config (64 envs x 128 steps, 4 epochs, 8 minibatches, lr 5e-3, "
         "relu 64x64); compile excluded, median of "
-        f"{result['ours']['timing']['repeats']} runs.",
+        f"{result['ours']['timing']['repeats']} runs, the three runs taking turns.",
         "",
         md_table(["run", "env steps", "compile s", "run s", "env steps/s", "final return"],
                  rows),

@@ -154,3 +154,40 @@ def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
     assert code == 0
     dfa = im.DFA.from_json("d.json")
     assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
+
+
+@pytest.mark.parametrize("stop", ["accept", "accept_or_fail"])
+def test_trace_stop_decides_whether_episodes_run_on_after_a_failure(stop):
+    """With ``trace_stop="accept"`` (default) random Sapientino episodes go on after the first
+    wrong beep, so negatives show what follows it; with ``"accept_or_fail"`` none does."""
+    import jax
+    import numpy as np
+
+    from rbil_jax.automata.dfa import is_sink
+
+    cfg = im.ImitationConfig(game="sapientino", quick=True, trace_stop=stop,
+                             heldout_episodes=64)
+    _, true_dfa = im.true_task(cfg)
+    traces = im.heldout_traces(cfg, true_dfa, jax.random.PRNGKey(0))
+    sink = is_sink(true_dfa)
+    delta = np.asarray(true_dfa.transitions)
+
+    def runs_on_after_failure(trace) -> bool:
+        q = int(true_dfa.initial)
+        for i, s in enumerate(trace):
+            q = delta[q, int(s)]
+            if sink[q]:
+                return i < len(trace) - 1
+        return False
+
+    symbols = traces.negative
+    after = sum(runs_on_after_failure(t) for t in symbols)
+    if stop == "accept":
+        assert after > 0
+    else:
+        assert after == 0
+
+
+def test_trace_stop_validation():
+    with pytest.raises(ValueError, match="trace_stop"):
+        im.ImitationConfig(trace_stop="never")
