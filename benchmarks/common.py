@@ -205,6 +205,21 @@ def write_result(name: str, result: dict[str, Any], markdown: str,
     return path
 
 
+def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
+                     markdown: Callable[[dict[str, Any]], str]) -> None:
+    """The command line of a benchmark whose only options are ``--quick`` and ``--smoke``:
+    ``run(quick, smoke)``, write the result (JSON + markdown), print the markdown."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=(doc or name).split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--smoke", action="store_true")
+    a = p.parse_args()
+    result = run(a.quick, a.smoke)
+    write_result(name, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
+
+
 def md_table(header: list[str], rows: list[list[Any]]) -> str:
     """A GitHub markdown table."""
     def fmt(x: Any) -> str:

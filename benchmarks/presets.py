@@ -15,12 +15,11 @@ with each option off in turn.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import jax
 
-from benchmarks.common import md_table, write_result
+from benchmarks.common import md_table, quick_smoke_main
 
 NAME = "presets"
 ENVS = {  # env -> game
@@ -109,13 +108,7 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
-    a = p.parse_args()
-    result = run(a.quick, a.smoke)
-    write_result(NAME, result, markdown(result), smoke=a.smoke)
-    print(markdown(result))
+    quick_smoke_main(NAME, __doc__, run, markdown)
 
 
 if __name__ == "__main__":

@@ -11,14 +11,13 @@ success over training (true DFA = the training bolt here) per seed, and a plot
 
 from __future__ import annotations
 
-import argparse
 import io
 import time
 
 import jax
 import numpy as np
 
-from benchmarks.common import md_table, results_dir, write_result
+from benchmarks.common import md_table, quick_smoke_main, results_dir
 
 NAME = "shaping"
 MODES = ("none", "potential", "progress")
@@ -109,13 +108,7 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
-    a = p.parse_args()
-    result = run(a.quick, a.smoke)
-    write_result(NAME, result, markdown(result), smoke=a.smoke)
-    print(markdown(result))
+    quick_smoke_main(NAME, __doc__, run, markdown)
 
 
 if __name__ == "__main__":
