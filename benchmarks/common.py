@@ -163,14 +163,27 @@ def result_stem(name: str, machine: dict[str, Any]) -> str:
 
 def repeat_timing(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> dict[str, float]:
     """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times; seconds as
-    ``{"median", "min", "max", "repeats"}``. ``fn`` must block until its result is ready."""
+    ``{"median", "min", "max", "repeats"}``. ``fn`` must block until its result is ready.
+
+    As :mod:`timeit`, the garbage collector is off during the timed calls (after one full
+    collection), so a competitor timed after a run that left much garbage (an L* table) is not
+    charged for collecting it."""
+    import gc
+
     for _ in range(warmup):
         fn()
     times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    finally:
+        if was_enabled:
+            gc.enable()
     return {
         "median": statistics.median(times),
         "min": min(times),
