@@ -379,75 +379,6 @@ def _permutation(key: jax.Array, n: int) -> jax.Array:
     return x.astype(jnp.int32)
 
 
-def _standard_auto_reset(env: Any) -> bool:
-    """Whether ``env.step`` is one of the known auto-resets ``step_env`` + ``reset_env`` +
-    select-on-``terminated | is_truncated``, with the key split into ``(key_step, key_reset)``
-    (gymnax's ``Environment.step``, :class:`rbil_jax.envs.base.Environment`'s,
-    :class:`rbil_jax.BoltWrapper`'s); then the trainer may do that auto-reset itself, batched,
-    and skip the reset on steps where no env is done. Any other ``step`` is called as is."""
-    from rbil_jax.bolt import BoltWrapper
-    from rbil_jax.envs.base import Environment
-
-    known = [Environment.step, BoltWrapper.step]
-    try:
-        from gymnax.environments.environment import Environment as GymnaxEnvironment
-
-        known.append(GymnaxEnvironment.step)
-    except ImportError:  # pragma: no cover - gymnax is optional
-        pass
-    step = getattr(type(env), "step", None)
-    return any(step is k for k in known) and all(
-        callable(getattr(env, f, None)) for f in ("step_env", "reset_env", "is_truncated")
-    )
-
-
-def _batched_env_step(
-    env: Any, params: Any, allow_split: bool = True
-) -> tuple[Callable[..., Any], bool]:
-    """``(env_step, split)``: a batched auto-resetting step of ``env`` and whether it does the
-    auto-reset itself (:func:`_standard_auto_reset`).
-
-    ``env_step(keys uint32[N, 2, 2], state, action int32[N]) -> (obs, state, reward, done,
-    info)``; ``keys[i]`` is env ``i``'s ``(key_step, key_reset)`` pair, the split of the key
-    the env's own ``step`` would get. With ``split`` the batch is stepped with ``step_env``
-    and reset with ``reset_env`` once for the batch, selected where an env is done: the same
-    result as ``step``. Otherwise
-    ``step`` is called with ``keys[:, 0]`` (unsplit; build ``keys`` accordingly).
-    """
-    split = allow_split and _standard_auto_reset(env)
-    if not split:
-        v_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-
-        def env_step(keys, env_state, action):
-            obs, env_state, reward, term, trunc, info = v_step(
-                keys[:, 0], env_state, action, params
-            )
-            return obs, env_state, reward, jnp.logical_or(term, trunc), info
-
-        return env_step, False
-    v_step_env = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
-    v_reset_env = jax.vmap(env.reset_env, in_axes=(0, None))
-    v_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
-
-    def env_step(keys, env_state, action):
-        obs, state_st, reward, term, info = v_step_env(keys[:, 0], env_state, action, params)
-        done = jnp.logical_or(jnp.asarray(term, bool), v_truncated(state_st, params))
-
-        def reset(args):
-            obs_st, st = args
-            obs_re, state_re = v_reset_env(keys[:, 1], params)
-
-            def pick(r, x):
-                return jnp.where(done.reshape(done.shape + (1,) * (x.ndim - 1)), r, x)
-
-            return jax.tree.map(pick, obs_re, obs_st), jax.tree.map(pick, state_re, st)
-
-        obs, state_st = reset((obs, state_st))
-        return obs, state_st, reward, done, info
-
-    return env_step, True
-
-
 def _env_sharding(num_envs: int, devices: Sequence[Any] | None):
     devices = list(jax.devices() if devices is None else devices)
     if len(devices) < 2:
@@ -512,10 +443,13 @@ def make_train(
     tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
     v_reset = jax.vmap(env.reset, in_axes=(0, None))
-    # The split step (step_env + one batched reset) hung XLA's CPU runtime inside
-    # jax.jit(jax.vmap(train)) (breakout-ball + bolt, 2 seeds, jaxlib 0.10.2, reproducible),
-    # so training calls the env's own auto-resetting step.
-    env_step, split_step = _batched_env_step(env, params, allow_split=False)
+    # training calls the env's own auto-resetting step (a trainer-side batched reset hung XLA's
+    # CPU runtime inside jax.jit(jax.vmap(train)) on jaxlib 0.10.2, and measured no faster)
+    v_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+
+    def env_step(keys, env_state, action):
+        obs, env_state, reward, term, trunc, info = v_step(keys, env_state, action, params)
+        return obs, env_state, reward, jnp.logical_or(term, trunc), info
 
     def init(key: jax.Array) -> RunnerState:
         if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
@@ -637,13 +571,7 @@ def make_train(
 
     def update_step(runner: RunnerState, _):
         key, k_act, k_step, k_upd = jax.random.split(runner.key, 4)
-        # per step and env: the (key_step, key_reset) pair an env's step would split its
-        # key into (only key_step is used, unsplit, by an env with a non-standard step)
-        keys = jax.random.split(k_step, n_steps * n_env)
-        if split_step:
-            keys = jax.vmap(jax.random.split)(keys)
-        else:
-            keys = jnp.stack([keys, keys], axis=1)
+        keys = jax.random.split(k_step, n_steps * n_env)  # one env-step key per step and env
         noise = (
             jax.random.gumbel(k_act, (n_steps, n_env, n_actions), jnp.float32),
             keys.reshape((n_steps, n_env) + keys.shape[1:]),

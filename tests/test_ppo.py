@@ -19,9 +19,7 @@ from rbil_jax.bolt import BoltWrapper, RestrainingBolt
 from rbil_jax.ppo import (
     PRESETS,
     PPOConfig,
-    _batched_env_step,
     _permutation,
-    _standard_auto_reset,
     check_finite,
     evaluate,
     load_checkpoint,
@@ -225,43 +223,7 @@ def test_vmap_over_seeds(toy_train, toy_result):
     assert np.nanmean(many.metrics["goal_success"][:, -5:], axis=1).min() > 0.9
 
 
-# ------------------------------------------------------------------------------ fast paths
-
-
-class PlainStep(BoltWrapper):
-    """The toy env with a ``step`` the trainer does not recognise, so it is called as is."""
-
-    def step(self, key, state, action, params=None):
-        return BoltWrapper.step(self, key, state, action, params)
-
-
-@pytest.mark.parametrize("plain", [False, True])
-def test_batched_auto_reset_equals_env_step(plain):
-    """The trainer's batched auto-reset (reset only when some env is done) gives exactly the
-    env's own ``step``; an unrecognised ``step`` is called as is."""
-    env = PlainStep(Corridor(), toy_env().bolt) if plain else toy_env()
-    params = env.default_params
-    env_step, split = _batched_env_step(env, params)
-    assert split == (not plain) == _standard_auto_reset(env)
-    n = 8
-    ref_step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
-    fast_step = jax.jit(env_step)
-    _, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(KEY0, n), params)
-    ref_state, ended = state, 0
-    for t in range(40):
-        keys = jax.random.split(jax.random.PRNGKey(t + 1), n)
-        action = jax.random.randint(jax.random.PRNGKey(100 + t), (n,), 0, 3)
-        pairs = jax.vmap(jax.random.split)(keys) if split else jnp.stack([keys, keys], 1)
-        obs, state, reward, done, info = fast_step(pairs, state, action)
-        r_obs, ref_state, r_rew, term, trunc, r_info = ref_step(keys, ref_state, action, params)
-        np.testing.assert_array_equal(obs, r_obs)
-        np.testing.assert_array_equal(reward, r_rew)
-        np.testing.assert_array_equal(done, term | trunc)
-        np.testing.assert_array_equal(info["unshaped_reward"], r_info["unshaped_reward"])
-        for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(ref_state), strict=True):
-            np.testing.assert_array_equal(a, b)
-        ended += int(np.sum(done))
-    assert ended > 0  # resets happened
+# ------------------------------------------------------------------------------ permutation
 
 
 @pytest.mark.parametrize("n", [1, 7, 1000, 8192])
