@@ -40,28 +40,22 @@ ABLATION = {  # label -> PPOConfig overrides on the variant-B preset
 
 def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
     import rbil_jax.imitation as im
-    from rbil_jax.ppo import evaluate
 
-    cfg = im.ImitationConfig(game=ENVS[env_name], quick=smoke)
-    _, dfa = im.true_task(cfg)
-    env, params = im.make_env(env_name, {})
-    pcfg = im.ppo_config(env_name, overrides, smoke)
-    benv = im.bolted(env, dfa, cfg, pcfg.gamma)
-    t0 = time.perf_counter()
-    policy, _ = im.train_ppo(benv, params, pcfg, jax.random.PRNGKey(seed),
-                             chunk_updates=pcfg.num_updates)
-    wall = time.perf_counter() - t0
-    judge = im.bolted(env, dfa, cfg, pcfg.gamma, terminate_on="accept_or_fail")
     n = 64 if smoke else 1000
-    key = jax.random.PRNGKey(seed + 1)
-    greedy = evaluate(judge, params, policy, pcfg, key, num_episodes=n, judge=dfa)
-    sampled = evaluate(judge, params, policy, pcfg, key, num_episodes=n, judge=dfa, greedy=False)
+    cfg = im.ImitationConfig(game=ENVS[env_name], quick=smoke, eval_episodes=n)
+    _, dfa = im.true_task(cfg)
+    t0 = time.perf_counter()
+    benv, params, pcfg, policy, _ = im.train_with_bolt(
+        cfg, env_name, overrides, dfa, jax.random.PRNGKey(seed), None, None, env_name
+    )
+    wall = time.perf_counter() - t0
+    ev = im.verdict(cfg, benv, params, pcfg, policy, dfa, jax.random.PRNGKey(seed + 1))
     return {
         "env": env_name, "task": cfg.task_name, "overrides": overrides,
         "dfa_heads": pcfg.dfa_heads, "uniform_coef": pcfg.uniform_coef,
         "env_steps": pcfg.num_updates * pcfg.batch_size, "wall_s": wall, "episodes": n,
-        "success_greedy": greedy["success_rate"], "success_sampled": sampled["success_rate"],
-        "mean_steps_to_success": sampled["mean_steps_to_success"],
+        "success_greedy": ev["success_rate_greedy"], "success_sampled": ev["success_rate"],
+        "mean_steps_to_success": ev["mean_steps_to_success"],
     }
 
 
