@@ -177,9 +177,11 @@ PRESETS: dict[str, PPOConfig] = {
         num_envs=128, num_steps=64, total_timesteps=1_000_000, lr=1e-3, ent_coef=0.03,
         hidden_sizes=(128, 128),
     ),
+    # aiming needs a near-deterministic policy at the catch: a smaller uniform term and
+    # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success)
     "breakout-ball": PPOConfig(
-        num_envs=128, num_steps=64, total_timesteps=3_000_000, lr=1e-3, ent_coef=0.01,
-        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.03,
+        num_envs=128, num_steps=64, total_timesteps=10_000_000, lr=1e-3, ent_coef=0.003,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01,
     ),
 }
 

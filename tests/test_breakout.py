@@ -264,11 +264,36 @@ def test_ball_loss_terminates_and_resets():
     obs, s, r, term, trunc, info = env.step(jax.random.key(0), s0, i32(NOP), p)
     assert bool(term) and not bool(trunc)
     assert float(r) == pytest.approx(STEP)
-    np.testing.assert_allclose(
-        np.asarray(info["final_observation"]), [0.0, 7 / 8, 1.0, 1.0, 1.0]
-    )
+    # paddle 0, ball (7, 9) moving (+1, +1), all 9 bricks: one-hots then the bricks
+    expected = np.concatenate([
+        np.eye(7)[0], np.eye(9)[7], np.eye(10)[9], np.eye(3)[2], np.eye(2)[1], np.ones(9)
+    ])
+    np.testing.assert_array_equal(np.asarray(info["final_observation"]), expected)
     assert int(s.time) == 0 and bool(jnp.all(s.bricks))  # auto-reset
     assert int(s.ball_y) == env.rows + 1
+
+
+@pytest.mark.parametrize("geometry", [{}, {"rows": 2, "cols": 4, "brick_width": 2, "gap": 3}])
+def test_ball_observation_decodes_to_the_state(geometry):
+    env, p = rbil_jax.make("breakout-ball", **geometry)
+    rng = np.random.default_rng(0)
+    n_pad, w, h = env.width - env.paddle_width + 1, env.width, env.height
+    for _ in range(5):
+        bricks = rng.random((env.rows, env.cols)) < 0.5
+        s = ball_state(
+            env, int(rng.integers(n_pad)), int(rng.integers(w)), int(rng.integers(h)),
+            int(rng.integers(-1, 2)), int(rng.choice([-1, 1])), bricks,
+        )
+        obs = np.asarray(jax.jit(env.get_obs)(s))
+        assert obs.shape == env.observation_space(p).shape
+        parts = np.split(obs, np.cumsum([n_pad, w, h, 3, 2]))
+        assert [float(q.sum()) for q in parts[:5]] == [1.0] * 5  # one-hots
+        decoded = [int(np.argmax(q)) for q in parts[:5]]
+        assert decoded == [
+            int(s.paddle), int(s.ball_x), int(s.ball_y), int(s.ball_dx) + 1,
+            (int(s.ball_dy) + 1) // 2,
+        ]
+        np.testing.assert_array_equal(parts[5], bricks.reshape(-1).astype(np.float32))
 
 
 def test_ball_last_brick_terminates_with_fluent():

@@ -47,9 +47,13 @@ paddle moves first, then the ball, towards the target cell ``(x + dx, y + dy)``:
 6. otherwise the ball moves to the target.
 
 (The ball moves diagonally through a corner between two bricks, as in MinAtar.) Observation:
-``float32[5]`` = paddle ``/ (W - paddle_width)``, ball ``x / (W - 1)``, ball ``y / (H - 1)``,
-``dx``, ``dy``; all in ``[-1, 1]``. The bricks are not observed: the bolt's automaton state tells
-the learner which column is next.
+``float32[(W - paddle_width + 1) + W + H + 3 + 2 + rows * cols]`` (56 with the defaults), all in
+``{0, 1}``: one-hots of the paddle position, ball ``x``, ball ``y``, ``dx + 1`` and
+``(dy + 1) // 2``, then the remaining bricks (row-major). One-hot positions make catching the
+ball on a chosen paddle cell a near-tabular decision for an MLP, and the bricks tell the learner
+how close each column is to empty (which the bolt's state, only telling which column is next,
+does not): with the earlier five scaled scalars and no bricks, the preset reached 0.04 success,
+with these features 0.8+ (``benchmarks/RESULTS.md``).
 
 The task (``TASKS``): empty the columns from left to right; see :func:`left_to_right_task`.
 """
@@ -464,16 +468,23 @@ class BreakoutBall(_Breakout):
         return 64 * self.rows * self.cols
 
     def observation_space(self, params: Any = None) -> Box:
-        return Box(-1.0, 1.0, (5,), jnp.float32)
+        n = (self.width - self.paddle_width + 1) + self.width + self.height + 5
+        return Box(0.0, 1.0, (n + self.rows * self.cols,), jnp.float32)
 
     def get_obs(self, state: BallState) -> jax.Array:
-        """``float32[5]``: paddle, ball x, ball y (normalised to [0, 1]), dx, dy."""
-        return jnp.stack([
-            state.paddle.astype(jnp.float32) / max(self.width - self.paddle_width, 1),
-            state.ball_x.astype(jnp.float32) / (self.width - 1 if self.width > 1 else 1),
-            state.ball_y.astype(jnp.float32) / (self.height - 1),
-            state.ball_dx.astype(jnp.float32),
-            state.ball_dy.astype(jnp.float32),
+        """``float32[(W - paddle_width + 1) + W + H + 5 + rows * cols]`` in ``{0, 1}``: one-hot
+        paddle, ball x, ball y, ``dx + 1``, ``(dy + 1) // 2``, then the bricks (row-major)."""
+
+        def one_hot(v: jax.Array, n: int) -> jax.Array:
+            return (jnp.arange(n, dtype=jnp.int32) == v).astype(jnp.float32)
+
+        return jnp.concatenate([
+            one_hot(state.paddle, self.width - self.paddle_width + 1),
+            one_hot(state.ball_x, self.width),
+            one_hot(state.ball_y, self.height),
+            one_hot(state.ball_dx + 1, 3),
+            one_hot((state.ball_dy + 1) // 2, 2),
+            state.bricks.reshape(-1).astype(jnp.float32),
         ])
 
     def reset_env(self, key: jax.Array, params: BallParams) -> tuple[jax.Array, BallState]:
