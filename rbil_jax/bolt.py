@@ -678,6 +678,11 @@ def _make_brax_bolt_class() -> type:
                 raise ValueError(f"BraxBoltWrapper needs a flat obs, got size {inner}")
             return int(inner) + self._n_q
 
+        @property
+        def dfa_one_hot_size(self) -> int:
+            """Length of the trailing DFA-state one-hot block of ``obs`` (``sum_g Q_g``)."""
+            return self._n_q
+
         def fluents(self, state: Any) -> jax.Array:
             """``bool[k]`` fluents of the last transition (of the wrapped env's state)."""
             ps = state.pipeline_state

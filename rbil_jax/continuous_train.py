@@ -26,8 +26,11 @@ from rbil_jax.automata.dfa import DFA
 from rbil_jax.bolt import BraxBoltWrapper, RestrainingBolt, align_dfa, fluent_bits
 from rbil_jax.envs.continuous import ContinuousSapientino
 
-#: brax PPO presets. ``hidden``: MLP sizes of policy and value nets; ``fail_reward``: the bolt's
-#: failure penalty; ``random_start``: train from uniform random poses (brax's evals and
+#: brax PPO presets. ``hidden``: MLP sizes of policy and value nets; ``goal_reward`` and
+#: ``fail_reward``: the bolt's rewards on acceptance and on entering a rejecting sink;
+#: ``shaping``, ``terminate_on``: the bolt's (see :class:`~rbil_jax.bolt.RestrainingBolt`);
+#: ``dfa_heads``: one output layer per DFA state (:func:`make_dfa_head_networks`);
+#: ``random_start``: train from uniform random poses (brax's evals and
 #: :func:`evaluate_continuous` use the fixed start); the rest goes to
 #: ``brax.training.agents.ppo.train``.
 PRESETS_BRAX: dict[str, dict[str, Any]] = {
@@ -37,13 +40,19 @@ PRESETS_BRAX: dict[str, dict[str, Any]] = {
         num_updates_per_batch=1, num_evals=2, num_eval_envs=16, hidden=(16, 16),
         learning_rate=3e-4, entropy_cost=1e-2, discounting=0.99, fail_reward=-1.0,
     ),
-    # the rgb task (red -> green -> blue) with the true or a learned DFA
+    # the rgb task (red -> green -> blue) with the true or a learned DFA. Tuning runs (seed 1,
+    # true DFA; benchmarks/continuous.py records the preset and its no-heads ablation): goal
+    # reward 1 and the potential shaping -> the robot learns never to beep (a beep on a blank
+    # cell fails, so every random episode fails); goal reward 30 and progress shaping -> red
+    # only (12M steps); + per-DFA-state heads -> red and green; + entropy 0.03 -> the whole
+    # task within 3M steps.
     "rgb": dict(
-        num_timesteps=3_000_000, num_envs=256, batch_size=256, num_minibatches=8,
-        unroll_length=20, num_updates_per_batch=4, num_evals=11, num_eval_envs=256,
-        hidden=(64, 64), learning_rate=3e-4, entropy_cost=1e-2, discounting=0.99,
+        num_timesteps=8_000_000, num_envs=256, batch_size=256, num_minibatches=8,
+        unroll_length=20, num_updates_per_batch=4, num_evals=9, num_eval_envs=256,
+        hidden=(128, 128), learning_rate=3e-4, entropy_cost=3e-2, discounting=0.99,
         gae_lambda=0.95, normalize_observations=False, reward_scaling=1.0,
-        clipping_epsilon=0.2, max_grad_norm=0.5, fail_reward=-3.0, random_start=True,
+        clipping_epsilon=0.2, max_grad_norm=0.5, goal_reward=30.0, fail_reward=-3.0,
+        shaping="progress", dfa_heads=True, random_start=True,
     ),
 }
 
@@ -59,6 +68,7 @@ class ContinuousResult:
       eval_env: the same with the fixed start (``random_start=False``), for evaluation.
       metrics: brax's last metrics (host floats); history: ``(step, metrics)`` per eval.
       steps: env steps trained; wall_s: training wall time (s, compile included).
+      config: the preset with the overrides applied (JSON-able values).
     """
 
     policy: Callable[[jax.Array, jax.Array], jax.Array]
@@ -70,6 +80,7 @@ class ContinuousResult:
     history: list[tuple[int, dict[str, float]]]
     steps: int
     wall_s: float
+    config: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _brax_jax_compat() -> None:
@@ -93,12 +104,76 @@ def _brax_jax_compat() -> None:
     jax.device_put_replicated = device_put_replicated
 
 
+def make_dfa_head_networks(
+    observation_size: Any,
+    action_size: int,
+    preprocess_observations_fn: Any = None,
+    hidden: tuple[int, ...] = (128, 128),
+    n_heads: int = 1,
+) -> Any:
+    """brax PPO networks with one output layer per DFA state (``PPOConfig.dfa_heads`` of the
+    grid PPO, for brax): a shared swish MLP trunk, then ``n_heads`` output layers; the
+    observation's trailing ``n_heads`` entries (the bolt's one-hot, or several goals'
+    one-hots) weight them, so each DFA state has its own policy mean/scale and value head.
+    With one shared output layer, what the first stage teaches (beep only on red) is what
+    every stage's output starts from; ``benchmarks/continuous.py`` measures the preset with
+    and without these heads.
+
+    Returns a ``brax.training.agents.ppo.networks.PPONetworks`` (tanh-normal actions, as
+    brax's default); pass ``functools.partial(make_dfa_head_networks, hidden=...,
+    n_heads=...)`` as ``network_factory``.
+    """
+    from brax.training import distribution, networks, types
+    from brax.training.agents.ppo import networks as ppo_networks
+    from flax import linen
+
+    prep = preprocess_observations_fn or types.identity_observation_preprocessor
+    size = observation_size  # brax passes an int, a shape tuple or a {key: shape} mapping
+    if isinstance(size, dict):
+        size = size["state"]
+    size = int(size[-1]) if isinstance(size, tuple | list) else int(size)
+
+    class Heads(linen.Module):
+        out: int
+
+        @linen.compact
+        def __call__(self, obs: jax.Array) -> jax.Array:
+            x = obs
+            for h in hidden:
+                x = linen.swish(linen.Dense(h, kernel_init=jax.nn.initializers.lecun_uniform())(x))
+            y = linen.Dense(self.out * n_heads)(x)
+            y = y.reshape(*y.shape[:-1], n_heads, self.out)
+            select = obs[..., obs.shape[-1] - n_heads:]
+            return jnp.einsum("...ho,...h->...o", y, select)
+
+    def make(out: int, squeeze: bool) -> Any:
+        module = Heads(out)
+
+        def init(key: jax.Array) -> Any:
+            return module.init(key, jnp.zeros((1, size)))
+
+        def apply(processor_params: Any, params: Any, obs: jax.Array) -> jax.Array:
+            y = module.apply(params, prep(obs, processor_params))
+            return y[..., 0] if squeeze else y
+
+        return networks.FeedForwardNetwork(init=init, apply=apply)
+
+    dist = distribution.NormalTanhDistribution(event_size=action_size)
+    return ppo_networks.PPONetworks(
+        policy_network=make(dist.param_size, False),
+        value_network=make(1, True),
+        parametric_action_distribution=dist,
+    )
+
+
 def make_bolted_env(dfa: DFA, env_kwargs: dict[str, Any] | None = None,
-                    fail_reward: float = 0.0, **bolt_kwargs: Any) -> Any:
-    """``BraxBoltWrapper(ContinuousSapientino(**env_kwargs), RestrainingBolt([(dfa, 1)]))``;
-    ``bolt_kwargs`` go to :class:`RestrainingBolt` (``shaping``, ``terminate_on``, ``gamma``)."""
+                    fail_reward: float = 0.0, goal_reward: float = 1.0,
+                    **bolt_kwargs: Any) -> Any:
+    """``BraxBoltWrapper(ContinuousSapientino(**env_kwargs),
+    RestrainingBolt([(dfa, goal_reward)]))``; ``bolt_kwargs`` go to :class:`RestrainingBolt`
+    (``shaping``, ``terminate_on``, ``gamma``)."""
     env = ContinuousSapientino(**(env_kwargs or {}))
-    return BraxBoltWrapper(env, RestrainingBolt([(dfa, 1.0)], **bolt_kwargs),
+    return BraxBoltWrapper(env, RestrainingBolt([(dfa, float(goal_reward))], **bolt_kwargs),
                            fail_reward=fail_reward)
 
 
@@ -131,13 +206,22 @@ def train_continuous(
     if preset not in PRESETS_BRAX:
         raise ValueError(f"unknown preset {preset!r}; valid: {sorted(PRESETS_BRAX)}")
     cfg = {**PRESETS_BRAX[preset], **overrides}
+    full = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
     hidden = tuple(cfg.pop("hidden"))
     fail_reward = float(cfg.pop("fail_reward", 0.0))
+    goal_reward = float(cfg.pop("goal_reward", 1.0))
+    dfa_heads = bool(cfg.pop("dfa_heads", False))
+    preset_bolt = {k: cfg.pop(k) for k in ("shaping", "terminate_on") if k in cfg}
     env_kwargs = {"random_start": bool(cfg.pop("random_start", False)), **(env_kwargs or {})}
-    bolt_kwargs = {"gamma": float(cfg.get("discounting", 0.99)), **(bolt_kwargs or {})}
-    env = make_bolted_env(dfa, env_kwargs, fail_reward=fail_reward, **bolt_kwargs)
+    for name in ("beep_threshold",):  # env options a preset may set
+        if name in cfg:
+            env_kwargs.setdefault(name, cfg.pop(name))
+    bolt_kwargs = {"gamma": float(cfg.get("discounting", 0.99)), **preset_bolt,
+                   **(bolt_kwargs or {})}
+    env = make_bolted_env(dfa, env_kwargs, fail_reward=fail_reward, goal_reward=goal_reward,
+                          **bolt_kwargs)
     eval_env = make_bolted_env(dfa, {**env_kwargs, "random_start": False},
-                               fail_reward=fail_reward, **bolt_kwargs)
+                               fail_reward=fail_reward, goal_reward=goal_reward, **bolt_kwargs)
     horizon = int(env.unwrapped.params.horizon)
     import inspect
 
@@ -145,11 +229,16 @@ def train_continuous(
     bad = sorted(set(cfg) - valid)
     if bad:
         raise ValueError(f"unknown brax PPO option(s) {bad}")
-    network_factory = functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=hidden,
-        value_hidden_layer_sizes=hidden,
-    )
+    if dfa_heads:
+        network_factory = functools.partial(
+            make_dfa_head_networks, hidden=hidden, n_heads=env.dfa_one_hot_size
+        )
+    else:
+        network_factory = functools.partial(
+            ppo_networks.make_ppo_networks,
+            policy_hidden_layer_sizes=hidden,
+            value_hidden_layer_sizes=hidden,
+        )
     history: list[tuple[int, dict[str, float]]] = []
 
     def progress_fn(step: int, metrics: dict[str, Any]) -> None:
@@ -178,7 +267,7 @@ def train_continuous(
     steps = history[-1][0] if history else int(cfg["num_timesteps"])
     last = {k: float(np.asarray(v)) for k, v in metrics.items() if np.ndim(v) == 0}
     return ContinuousResult(policy, make_policy, params, env, eval_env, last, history, steps,
-                            wall)
+                            wall, full)
 
 
 def evaluate_continuous(
@@ -187,10 +276,15 @@ def evaluate_continuous(
     env: Any = None,
     n_episodes: int = 1000,
     seed: int = 0,
+    deterministic: bool = True,
 ) -> dict[str, float]:
     """Roll ``n_episodes`` episodes of ``policy`` in ``env`` (a bolted env; for a
     :class:`ContinuousResult`, its ``eval_env``: the training bolt, fixed start)
     and judge each by ``true_dfa``: success iff the true DFA accepts the episode's fluent trace.
+
+    ``deterministic=False`` (only with a :class:`ContinuousResult`) samples the policy's
+    actions: env and start are deterministic, so the deterministic policy plays one episode
+    ``n_episodes`` times, and the sampled one ``n_episodes`` different episodes.
 
     An episode ends when the bolted env says ``done`` (its bolt terminates, or the horizon);
     the true DFA steps on the same fluents, in lock-step. One ``jit(vmap(scan))``.
@@ -200,7 +294,15 @@ def evaluate_continuous(
     """
     if isinstance(policy, ContinuousResult):
         env = policy.eval_env if env is None else env
-        policy = policy.policy
+        if deterministic:
+            policy = policy.policy
+        else:
+            inference = policy.make_policy(policy.params, deterministic=False)
+
+            def policy(obs: jax.Array, key: jax.Array) -> jax.Array:
+                return inference(obs, key)[0]
+    elif not deterministic:
+        raise ValueError("deterministic=False needs a ContinuousResult (its sampling policy)")
     if env is None:
         raise ValueError("evaluate_continuous needs env (the bolted env of the policy)")
     horizon = int(env.unwrapped.params.horizon)
@@ -296,8 +398,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     over = {} if args.steps is None else {"num_timesteps": args.steps}
     res = train_continuous(dfa, args.preset, seed=args.seed, **over)
     ev = evaluate_continuous(res, dfa, n_episodes=args.episodes, seed=args.seed)
+    sampled = evaluate_continuous(res, dfa, n_episodes=args.episodes, seed=args.seed,
+                                  deterministic=False)
     out = {"preset": args.preset, "task": args.task, "steps": res.steps,
-           "train_wall_s": res.wall_s, **ev}
+           "train_wall_s": res.wall_s, **ev,
+           "success_rate_sampled": sampled["success_rate"]}
     if args.gif:
         save_gif(res.eval_env, record_episode(res, seed=args.seed), args.gif)
         out["gif"] = args.gif

@@ -447,3 +447,65 @@ def test_random_start_covers_the_plane():
     assert len(set(np.asarray(s.pipeline_state.cell).tolist())) > 25
     assert np.asarray(s.pipeline_state.theta).std() > 1.0
     np.testing.assert_array_equal(env.reset(KEY).obs, env.reset(KEY).obs)  # same key, same
+
+
+def test_sampled_evaluation_needs_a_result_and_plays_other_episodes():
+    from rbil_jax.continuous_train import evaluate_continuous, train_continuous
+
+    res = train_continuous(RGB, "smoke", seed=0)
+    with pytest.raises(ValueError, match="needs a ContinuousResult"):
+        evaluate_continuous(res.policy, RGB, env=res.eval_env, deterministic=False)
+    det = evaluate_continuous(res, RGB, n_episodes=32, seed=1)
+    smp = evaluate_continuous(res, RGB, n_episodes=32, seed=1, deterministic=False)
+    assert 0.0 <= smp["success_rate"] <= 1.0 and smp["n_episodes"] == 32
+    assert det["n_episodes"] == 32
+    # the result keeps the preset it ran (JSON-able: tuples as lists)
+    assert res.config["hidden"] == [16, 16] and res.config["num_timesteps"] == 2_000
+
+
+def test_the_rgb_preset_pays_the_pipeline_rewards():
+    """The rgb preset's bolt: goal reward 30 and progress shaping (with goal reward 1 and the
+    invariant shaping brax PPO learned never to beep: measured, RESULTS.md)."""
+    from rbil_jax.continuous_train import PRESETS_BRAX, make_bolted_env
+
+    cfg = PRESETS_BRAX["rgb"]
+    assert cfg["goal_reward"] == 30.0 and cfg["shaping"] == "progress"
+    env = make_bolted_env(RGB, {}, fail_reward=cfg["fail_reward"], goal_reward=cfg["goal_reward"],
+                          shaping=cfg["shaping"])
+    np.testing.assert_allclose(np.asarray(env.tables.rewards), [30.0])
+    assert env.tables.shaping_mode == "progress"
+
+
+def test_pipeline_with_the_continuous_learner(tmp_path):
+    from rbil_jax.imitation import imitate
+
+    rep = imitate("sapientino", {"quick": True, "learner": "continuous"}, out_dir=tmp_path)
+    lr = rep["learner"]
+    assert lr["env"] == "sapientino-continuous" and lr["judged_by"] == "true DFA"
+    for k in ("success_rate", "success_rate_greedy", "success_rate_learned_dfa"):
+        assert 0.0 <= lr[k] <= 1.0
+    assert lr["evaluation"]["n_episodes"] == rep["config"]["eval_episodes"]
+    assert lr["curve"]["env_steps"] and lr["env_steps"] >= lr["curve"]["env_steps"][0]
+    for name in ("report.json", "learner.gif", "curves.png", "learned_dfa.json"):
+        assert (tmp_path / name).exists(), name
+
+
+def test_dfa_head_networks_select_the_output_layer_by_the_trailing_one_hot():
+    from rbil_jax.continuous_train import make_dfa_head_networks
+
+    nets = make_dfa_head_networks((8,), 3, hidden=(16,), n_heads=3)
+    p = nets.policy_network.init(KEY)
+    v = nets.value_network.init(KEY)
+    x = jax.random.normal(KEY, (4, 5))
+    obs = [jnp.concatenate([x, jnp.tile(jnp.eye(3)[q], (4, 1))], -1) for q in range(3)]
+    out = [nets.policy_network.apply(None, p, o) for o in obs]
+    chex.assert_shape(out, (4, 6))  # tanh-normal: loc and scale per action
+    chex.assert_shape(nets.value_network.apply(None, v, obs[0]), (4,))
+    # zero head 1's output weights: only the DFA-state-1 outputs change
+    last = sorted(k for k in p["params"] if k.startswith("Dense"))[-1]
+    k = p["params"][last]["kernel"].reshape(16, 3, 6).at[:, 1].set(0.0).reshape(16, 18)
+    p2 = {"params": {**p["params"], last: {**p["params"][last], "kernel": k}}}
+    out2 = [nets.policy_network.apply(None, p2, o) for o in obs]
+    np.testing.assert_array_equal(out2[0], out[0])
+    np.testing.assert_array_equal(out2[2], out[2])
+    assert not np.allclose(out2[1], out[1])
