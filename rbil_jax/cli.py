@@ -95,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rbil_jax.imitation import ImitationConfig, imitate
 
     options = {"seed": args.seed, "quick": args.quick}
-    for name in ("algorithm", "oracle", "passive", "trace_stop"):
+    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
     if args.prefixes is not None:
@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",
                    help="label whole episodes only")
     r.add_argument("--task", help="a task of the game (default: the game's)")
+    r.add_argument("--learner", choices=("grid", "continuous"),
+                   help="the learner: the game's variant B (grid, default) or, for sapientino, "
+                        "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
     r.add_argument("--quick", action="store_true", help="tiny budgets (smoke runs)")
     r.add_argument("--resume", action="store_true", help="continue the run in --out")

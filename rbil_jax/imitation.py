@@ -80,6 +80,9 @@ GAMES: dict[str, Game] = {
 # configuration
 # --------------------------------------------------------------------------------------------
 
+#: learner kinds (``ImitationConfig.learner``)
+LEARNERS = ("grid", "continuous")
+
 
 @dataclasses.dataclass(frozen=True)
 class ImitationConfig:
@@ -112,6 +115,10 @@ class ImitationConfig:
       env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``).
       quick: tiny budgets (for tests, notebooks and smoke runs).
       chunk_updates: PPO updates between checkpoints.
+      learner: ``"grid"`` (the game's variant B, our PPO) or ``"continuous"`` (sapientino
+        only: the brax robot ``sapientino-continuous`` trained with brax's PPO, preset
+        :data:`rbil_jax.continuous_train.PRESETS_BRAX` ``"rgb"``; the expert is then the omni
+        grid player and the learner's run is one brax call, redone on ``--resume``).
     """
 
     game: str = "sapientino"
@@ -136,6 +143,7 @@ class ImitationConfig:
     env_overrides: dict = dataclasses.field(default_factory=dict)
     quick: bool = False
     chunk_updates: int = 20
+    learner: str = "grid"
 
     def __post_init__(self):
         if self.game not in GAMES:
@@ -158,6 +166,12 @@ class ImitationConfig:
         if self.terminate_on not in ("accept", "accept_or_fail"):
             raise ValueError(
                 f"unknown terminate_on {self.terminate_on!r}; valid: accept, accept_or_fail"
+            )
+        if self.learner not in LEARNERS:
+            raise ValueError(f"unknown learner {self.learner!r}; valid: {list(LEARNERS)}")
+        if self.learner == "continuous" and self.game != "sapientino":
+            raise ValueError(
+                f"learner 'continuous' exists for sapientino only, not {self.game!r}"
             )
         if self.passive not in ("rpni", "edsm", "sat"):
             raise ValueError(f"unknown passive learner {self.passive!r}; valid: rpni, edsm, sat")
@@ -471,6 +485,60 @@ def train_learner(cfg: ImitationConfig, learned: DFA, key, checkpoint=None, prog
     )
 
 
+def train_continuous_learner(cfg: ImitationConfig, learned: DFA, progress=None):
+    """Stage 4 with ``learner="continuous"``: brax PPO on ``sapientino-continuous`` with the
+    learned DFA as bolt (preset ``"rgb"``, ``"smoke"`` with ``cfg.quick``; ``cfg.learner_ppo``
+    overrides its entries). Returns a :class:`~rbil_jax.continuous_train.ContinuousResult`."""
+    from rbil_jax.continuous_train import train_continuous
+
+    say = progress or (lambda s: None)
+
+    def show(step: int, m: dict) -> None:
+        say(f"  continuous learner  steps {step:,}  accepted "
+            f"{m.get('eval/episode_bolt_accepted', float('nan')):.3f}  return "
+            f"{m.get('eval/episode_reward', float('nan')):.3f}")
+
+    preset = "smoke" if cfg.quick else "rgb"
+    return train_continuous(learned, preset, seed=cfg.seed, progress=show, **cfg.learner_ppo)
+
+
+def continuous_verdict(cfg: ImitationConfig, result, true_dfa: DFA, learned: DFA) -> dict:
+    """Stage 5 with ``learner="continuous"``: ``cfg.eval_episodes`` episodes of the sampled
+    policy (``success_rate``) and of the deterministic one (``success_rate_greedy``; env and
+    start are deterministic, so that is one episode), judged by the **true** DFA; also the
+    sampled episodes judged by the learned DFA. The report entry for ``data["learner"]``."""
+    from rbil_jax.continuous_train import evaluate_continuous
+
+    n = int(cfg.eval_episodes)
+    sampled = evaluate_continuous(result, true_dfa, n_episodes=n, seed=cfg.seed + 1,
+                                  deterministic=False)
+    greedy = evaluate_continuous(result, true_dfa, n_episodes=n, seed=cfg.seed + 1)
+    by_learned = evaluate_continuous(result, learned, n_episodes=n, seed=cfg.seed + 1,
+                                     deterministic=False)
+    hist = result.history
+    curve = {
+        "env_steps": [s for s, _ in hist],
+        "goal_success": [m.get("eval/episode_bolt_accepted", float("nan")) for _, m in hist],
+        "episode_return": [m.get("eval/episode_reward", float("nan")) for _, m in hist],
+    } if hist else {}
+    return {
+        "env": "sapientino-continuous",
+        "trainer": "brax.training.agents.ppo",
+        "brax_ppo": result.config,
+        "env_steps": int(result.steps),
+        "train_wall_s": float(result.wall_s),
+        "success_rate": sampled["success_rate"],
+        "success_rate_greedy": greedy["success_rate"],
+        "success_rate_learned_dfa": by_learned["success_rate"],
+        "judged_by": "true DFA",
+        "evaluation": {
+            **sampled, "mean_steps_to_success": sampled["mean_steps_success"],
+            "greedy": greedy,
+        },
+        "curve": curve,
+    }
+
+
 def verdict(cfg, benv, params, pcfg, policy_params, true_dfa, key, learned_dfa=None) -> dict:
     """Stage 5: ``cfg.eval_episodes`` episodes of the policy as trained (sampled actions) judged
     by the **true** DFA (``success_rate``); with ``learned_dfa`` the same episodes are also
@@ -726,23 +794,34 @@ def imitate(
 
     # 4. learner
     t0 = time.perf_counter()
-    say(f"[rbil] stage 4/5: learner PPO on {game_spec.learner_env} with the learned bolt")
-    lenv, lparams, lpcfg, learner_params, lm = train_learner(
-        cfg, learned_dfa, keys[4], ckpt("learner"), say
-    )
-    timings["learner"] = time.perf_counter() - t0
+    if cfg.learner == "continuous":
+        say("[rbil] stage 4/5: continuous learner (brax PPO) on sapientino-continuous with "
+            "the learned bolt")
+        cres = train_continuous_learner(cfg, learned_dfa, say)
+        timings["learner"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
+        data["learner"] = continuous_verdict(cfg, cres, true_dfa, learned_dfa)
+        timings["verdict"] = time.perf_counter() - t0
+        learner_params, lenv = cres.params, cres
+    else:
+        say(f"[rbil] stage 4/5: learner PPO on {game_spec.learner_env} with the learned bolt")
+        lenv, lparams, lpcfg, learner_params, lm = train_learner(
+            cfg, learned_dfa, keys[4], ckpt("learner"), say
+        )
+        timings["learner"] = time.perf_counter() - t0
 
-    # 5. verdict
-    t0 = time.perf_counter()
-    say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
-    ev = verdict(cfg, lenv, lparams, lpcfg, learner_params, true_dfa, keys[5], learned_dfa)
-    timings["verdict"] = time.perf_counter() - t0
-    data["learner"] = {
-        **_trained(game_spec.learner_env, lpcfg, ev, lm),
-        "judged_by": "true DFA",
-        "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
-        "success_rate_greedy": ev["success_rate_greedy"],
-    }
+        # 5. verdict
+        t0 = time.perf_counter()
+        say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
+        ev = verdict(cfg, lenv, lparams, lpcfg, learner_params, true_dfa, keys[5], learned_dfa)
+        timings["verdict"] = time.perf_counter() - t0
+        data["learner"] = {
+            **_trained(game_spec.learner_env, lpcfg, ev, lm),
+            "judged_by": "true DFA",
+            "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
+            "success_rate_greedy": ev["success_rate_greedy"],
+        }
     timings["total"] = float(sum(timings.values()))
     data["timings_s"] = timings
     report = Report(data, true_dfa, learned_dfa, traces, expert_params, learner_params, out,
@@ -750,7 +829,10 @@ def imitate(
     if out is not None:
         atomic_write_json(out / "report.json", data)
         if artifacts:
-            write_artifacts(report, lenv, lparams, lpcfg, keys[5])
+            if cfg.learner == "continuous":
+                write_artifacts(report, None, None, None, keys[5], continuous=lenv)
+            else:
+                write_artifacts(report, lenv, lparams, lpcfg, keys[5])
     say(summary(report))
     return report
 
@@ -781,8 +863,10 @@ def _check_resume(out: Path, cfg: ImitationConfig, resume: bool) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def write_artifacts(report: Report, lenv, lparams, lpcfg, key) -> None:
-    """learned_dfa.dot (+ .svg with Graphviz), curves.png, learner.gif in ``report.out_dir``."""
+def write_artifacts(report: Report, lenv, lparams, lpcfg, key, continuous=None) -> None:
+    """learned_dfa.dot (+ .svg with Graphviz), curves.png, learner.gif in ``report.out_dir``
+    (``continuous``: the :class:`~rbil_jax.continuous_train.ContinuousResult` of a continuous
+    learner, whose GIF is one episode of its deterministic policy)."""
     import shutil
     import subprocess
 
@@ -794,6 +878,14 @@ def write_artifacts(report: Report, lenv, lparams, lpcfg, key) -> None:
         if svg.returncode == 0:
             atomic_write_bytes(out / "learned_dfa.svg", svg.stdout)
     plot_curves(report.data, out / "curves.png")
+    if continuous is not None:
+        from rbil_jax.continuous_train import record_episode, save_gif
+
+        states = record_episode(continuous)
+        tmp = out / ".learner.gif.tmp.gif"
+        save_gif(continuous.eval_env, states, str(tmp))
+        tmp.replace(out / "learner.gif")
+        return
     try:
         write_gif(lenv, lparams, lpcfg, report.learner_params, key, out / "learner.gif")
     except NotImplementedError:

@@ -105,6 +105,7 @@ def run_cli(args, capsys):
     "args,message",
     [
         (["run", "sapientino", "--task", "nope"], "unknown task 'nope'"),
+        (["run", "breakout", "--learner", "continuous"], "exists for sapientino only"),
         (["run", "sapientino", "--traces", "missing.json"], "cannot read"),
         (["learn", "missing.json"], "cannot read"),
         (["show", "missing.json"], "cannot read"),
