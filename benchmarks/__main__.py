@@ -57,6 +57,7 @@ BENCHMARKS = [
     "shaping",
     "presets",
     "pipeline",
+    "continuous",
     "scaling",
 ]
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)

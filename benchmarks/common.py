@@ -277,6 +277,9 @@ GOALS: list[tuple[str, str, str]] = [
      "minecraft: expert and learner success >= 0.95 (true DFA, `rbil run` defaults)"),
     ("success_breakout", "pipeline",
      "breakout: expert success >= 0.95, learner >= 0.9 (true DFA, `rbil run` defaults)"),
+    ("continuous_learner", "continuous",
+     "continuous brax learner >= 0.9 success, true DFA (`rbil run sapientino --learner "
+     "continuous`)"),
 ]
 SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
 GOAL_TEXT = {gid: text for gid, _, text in GOALS}
@@ -406,6 +409,13 @@ def _goals_ppo(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _default_task(game: Any) -> str | None:
+    """The default task of ``game`` (the goals are about ``rbil run GAME``'s defaults)."""
+    from rbil_jax.imitation import GAMES
+
+    return GAMES[game].default_task() if game in GAMES else None
+
+
 def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
     """``pipeline.json`` either carries goals by id or ``runs: {game: {"seconds": s}}``."""
     stored = {g.get("id"): g for g in r.get("goals", []) if g.get("id")}
@@ -421,7 +431,8 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
             out.append(goal(gid, "not measured yet", None))
         else:
             out.append(goal(gid, f"{s:.0f} s (limit {limit:.0f} s)", s <= limit, value=s))
-    games = {g.get("game"): g for g in r.get("games", []) if isinstance(g, dict)}
+    games = {g.get("game"): g for g in r.get("games", [])
+             if isinstance(g, dict) and g.get("task") in (None, _default_task(g.get("game")))}
     for game, (t_exp, t_learn) in SUCCESS_GOALS.items():
         gid = f"success_{game}"
         if gid in stored:
@@ -458,7 +469,19 @@ def _goals_presets(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
+    pipe = [row for row in r.get("rows", []) if row.get("run", "").startswith("pipeline")]
+    if not pipe:
+        return [goal("continuous_learner", "not measured yet", None)]
+    p = pipe[-1]
+    return [goal("continuous_learner",
+                 f"{p['success_sampled']:.3f} sampled, {p['success_deterministic']:.3f} "
+                 f"deterministic ({p['env_steps']:,} steps, learner {p['train_wall_s']:.0f} s)",
+                 p["success_sampled"] >= 0.9, value=p["success_sampled"])]
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
+    "continuous": _goals_continuous,
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,
     "env_throughput": _goals_env,

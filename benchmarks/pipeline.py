@@ -16,16 +16,23 @@ exploited a shortcut.
     python -m benchmarks.pipeline --quick            # sapientino only, default config + table
     python -m benchmarks.pipeline --smoke            # quick budgets (plumbing only)
     python -m benchmarks.pipeline --games minecraft --task make_axe
+    # add entries to the existing results (same game and task: replaced), e.g. the craft tasks
+    python -m benchmarks.pipeline --merge --games minecraft --tasks make_plank get_gem \
+        --table-tasks get_gem
+
+Each entry records the command that measured it (``command``), so merged results stay traceable.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import sys
 import time
 from typing import Any
 
-from benchmarks.common import md_table, write_result
+from benchmarks.common import md_table, pretty_command, result_stem, results_dir, write_result
 
 NAME = "pipeline"
 CONFIGS = [  # (label, algorithm, oracle, prefixes)
@@ -60,6 +67,7 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
     wall = time.perf_counter() - t0
     d = report.data
     out: dict[str, Any] = {
+        "command": "python -m benchmarks.pipeline " + " ".join(sys.argv[1:]),
         "game": game,
         "task": d["task"]["name"],
         "wall_s": wall,
@@ -125,22 +133,50 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
 
 def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
         task: str | None = None, table: bool = True, table_games: list[str] | None = None,
-        on_game: Any = None) -> dict:
+        on_game: Any = None, tasks: list[str] | None = None,
+        table_tasks: list[str] | None = None, previous: list[dict] | None = None) -> dict:
     """``on_game(partial_result)`` is called after each game (the CLI writes the results
-    then, so a long run keeps what it measured)."""
+    then, so a long run keeps what it measured). ``tasks``: several tasks per game (``task``
+    is one); ``table_tasks``: the tasks that get the configuration table (default all);
+    ``previous``: entries of an earlier result kept unless re-measured (same game and task)."""
     games = games or (["sapientino"] if (quick or smoke) else list(LIMITS_S))
-    results = []
+    todo = tasks or [task]
+    results: list[dict] = []
     out: dict[str, Any] = {}
     for g in games:
-        print(f"== {g}", flush=True)
-        with_table = table and not smoke and (table_games is None or g in table_games)
-        results.append(run_game(g, task, quick, smoke, with_table))
-        runs = {r["game"]: {"seconds": r["wall_s"]} for r in results
-                if r["task"] == default_task(r)}
-        out = {"quick": quick, "smoke": smoke, "games": results, "runs": runs}
-        if on_game is not None:
-            on_game(out)
+        for t in todo:
+            print(f"== {g}" + (f" / {t}" if t else ""), flush=True)
+            with_table = (table and not smoke and (table_games is None or g in table_games)
+                          and (table_tasks is None or t in table_tasks))
+            results.append(run_game(g, t, quick, smoke, with_table))
+            merged = merge_entries(previous or [], results)
+            runs = {r["game"]: {"seconds": r["wall_s"]} for r in merged
+                    if r["task"] == default_task(r)}
+            out = {"quick": quick, "smoke": smoke, "games": merged, "runs": runs}
+            if on_game is not None:
+                on_game(out)
     return out
+
+
+def merge_entries(previous: list[dict], new: list[dict]) -> list[dict]:
+    """``previous`` with each (game, task) of ``new`` replaced or appended, in first-seen order."""
+    key = lambda r: (r["game"], r["task"])  # noqa: E731
+    fresh = {key(r): r for r in new}
+    merged = [fresh.pop(key(r), r) for r in previous]
+    return merged + [r for r in new if key(r) in fresh]
+
+
+def load_previous(smoke: bool) -> list[dict]:
+    """The ``games`` entries of the stored result (none if there is no file)."""
+    from benchmarks.common import machine_info
+
+    path = results_dir(smoke) / f"{result_stem(NAME, machine_info())}.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    for r in data.get("games", []):  # entries from before per-entry commands
+        r.setdefault("command", pretty_command(data.get("machine", {}).get("command", "?")))
+    return list(data.get("games", []))
 
 
 def default_task(r: dict) -> str:
@@ -170,6 +206,13 @@ def markdown(result: dict) -> str:
     lines.append("")
     lines.append("Success rates are judged by the true DFA on 1000 episodes (quick/smoke: fewer); "
                  "the success goals are expert/learner >= 0.95 (breakout learner >= 0.9).")
+    commands = sorted({r.get("command", "") for r in result["games"]} - {""})
+    if len(commands) > 1:
+        lines += ["", "Entries measured by (one run each, merged with `--merge`):"]
+        for c in commands:
+            which = ", ".join(f"{r['game']} / {r['task']}" for r in result["games"]
+                              if r.get("command") == c)
+            lines.append(f"- `{c}`: {which}")
     for r in result["games"]:
         if "configs" not in r:
             continue
@@ -203,13 +246,21 @@ def main() -> None:
     p.add_argument("--task")
     p.add_argument("--no-table", action="store_true")
     p.add_argument("--table-games", nargs="*", help="games that get the configuration table")
+    p.add_argument("--tasks", nargs="*", help="several tasks (each game), instead of --task")
+    p.add_argument("--table-tasks", nargs="*", help="tasks that get the configuration table")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored entries of other games/tasks (same ones: replaced)")
     a = p.parse_args()
+    if a.task and a.tasks:
+        p.error("give --task or --tasks, not both")
 
     def save(result):
         write_result(NAME, result, markdown(result), smoke=a.smoke)
 
+    previous = load_previous(a.smoke) if a.merge else None
     result = run(a.quick, a.smoke, a.games, a.task, table=not a.no_table,
-                 table_games=a.table_games, on_game=save)
+                 table_games=a.table_games, on_game=save, tasks=a.tasks,
+                 table_tasks=a.table_tasks, previous=previous)
     print(markdown(result))
 
 

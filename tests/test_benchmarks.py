@@ -47,6 +47,7 @@ OWN_KEYS = {
     "shaping": {"runs"},
     "presets": {"presets", "ablation"},
     "pipeline": {"games", "runs", "goals"},
+    "continuous": {"rows", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
@@ -247,3 +248,16 @@ def test_goal_entries_from_figures():
     by = {g["id"]: g for g in common.goals_for("ppo_throughput", ppo)}
     assert by["bolt_overhead"]["met"] is True
     assert by["ppo_vs_purejaxrl"]["met"] is False  # faster, but return not equal
+
+
+def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
+    from benchmarks.pipeline import merge_entries
+
+    old = [{"game": "sapientino", "task": "rgb", "v": 1}, {"game": "breakout",
+                                                          "task": "left_to_right", "v": 1}]
+    new = [{"game": "breakout", "task": "left_to_right", "v": 2},
+           {"game": "minecraft", "task": "get_gem", "v": 2}]
+    got = merge_entries(old, new)
+    assert [(r["game"], r["v"]) for r in got] == [
+        ("sapientino", 1), ("breakout", 2), ("minecraft", 2)]
+    assert merge_entries([], new) == new and merge_entries(old, []) == old

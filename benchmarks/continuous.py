@@ -1,0 +1,122 @@
+"""The continuous learner (issue 7): brax PPO on ``sapientino-continuous`` behind a bolt.
+
+Two runs, both judged by the TRUE rgb DFA on 1000 episodes from the fixed start:
+
+1. **true bolt**: the preset ``PRESETS_BRAX["rgb"]`` with the true DFA as bolt (what the
+   preset can do), one row per seed, and (full mode) the preset without its per-DFA-state
+   heads (``dfa_heads=False``);
+2. **pipeline**: ``rbil run sapientino --learner continuous`` (omni grid expert -> traces ->
+   learned DFA -> continuous learner), whose report gives the learned DFA and the verdict.
+
+Figures: env steps, training wall time (compile included), success of the sampled policy (the
+goal's figure: env and start are deterministic, so the deterministic policy plays one episode
+1000 times) and of the deterministic one. The pipeline run also writes
+``benchmarks/results/continuous_learner.gif`` (one episode of its deterministic policy).
+
+    python -m benchmarks.continuous            # seeds 0, 1 (+ no-heads ablation) + pipeline
+    python -m benchmarks.continuous --quick    # seed 0 with the true bolt + pipeline
+    python -m benchmarks.continuous --smoke    # the smoke preset (plumbing only)
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks.common import md_table, quick_smoke_main, results_dir
+
+NAME = "continuous"
+GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
+
+
+def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt"
+             ) -> dict:
+    from rbil_jax.continuous_train import evaluate_continuous, train_continuous
+    from rbil_jax.envs.sapientino import TASKS
+
+    dfa = TASKS["rgb"].dfa()
+    n = 64 if smoke else 1000
+    res = train_continuous(dfa, "smoke" if smoke else "rgb", seed=seed, **(overrides or {}))
+    sampled = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1, deterministic=False)
+    det = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1)
+    return {
+        "run": label, "seed": seed, "overrides": overrides or {}, "env_steps": res.steps,
+        "train_wall_s": res.wall_s,
+        "episodes": n, "success_sampled": sampled["success_rate"],
+        "success_deterministic": det["success_rate"],
+        "mean_steps_success": sampled["mean_steps_success"],
+        "curve": [(s, m.get("eval/episode_bolt_accepted")) for s, m in res.history],
+    }
+
+
+def run_pipeline(smoke: bool) -> dict:
+    import shutil
+
+    from rbil_jax.imitation import imitate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        rep = imitate("sapientino", {"learner": "continuous", "quick": smoke}, out_dir=tmp,
+                      progress=print)
+        wall = time.perf_counter() - t0
+        gif = results_dir(smoke) / "continuous_learner.gif"
+        gif.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(Path(tmp) / "learner.gif", gif)
+    d = rep.data
+    lr = d["learner"]
+    return {
+        "run": "pipeline (learned bolt)", "seed": d["seed"], "wall_s": wall,
+        "timings_s": d["timings_s"], "expert_success": d["expert"]["success_rate"],
+        "dfa_states": d["dfa"]["n_states"], "dfa_equivalent": d["dfa"]["equivalent"],
+        "env_steps": lr["env_steps"], "train_wall_s": lr["train_wall_s"],
+        "episodes": lr["evaluation"]["n_episodes"], "success_sampled": lr["success_rate"],
+        "success_deterministic": lr["success_rate_greedy"],
+        "success_learned_dfa": lr["success_rate_learned_dfa"],
+        "mean_steps_success": lr["evaluation"]["mean_steps_success"], "gif": gif.name,
+    }
+
+
+def run(quick: bool, smoke: bool = False) -> dict:
+    seeds = [0] if (quick or smoke) else [0, 1]
+    rows = []
+    for s in seeds:
+        print(f"== true bolt, seed {s}", flush=True)
+        rows.append(run_true(s, smoke))
+        print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
+    if not (quick or smoke):
+        print("== ablation: true bolt, seed 1, one shared output layer", flush=True)
+        rows.append(run_true(1, smoke, {"dfa_heads": False}, "true bolt, no DFA heads"))
+        print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
+    print("== pipeline", flush=True)
+    rows.append(run_pipeline(smoke))
+    return {"quick": quick, "smoke": smoke, "rows": rows}
+
+
+def markdown(result: dict) -> str:
+    rows = [[r["run"], r["seed"], f"{r['env_steps']:,}", f"{r['train_wall_s']:.0f}",
+             f"{r['success_sampled']:.3f}", f"{r['success_deterministic']:.3f}",
+             "-" if r["mean_steps_success"] != r["mean_steps_success"]
+             else f"{r['mean_steps_success']:.1f}"]
+            for r in result["rows"]]
+    pipe = result["rows"][-1]
+    return "\n".join([
+        "## Continuous learner (brax PPO on `sapientino-continuous`)", "",
+        md_table(["run", "seed", "env steps", "train wall s", "success (sampled)",
+                  "success (deterministic)", "mean steps to success"], rows), "",
+        f"Judged by the true rgb DFA on {pipe['episodes']} episodes from the fixed start "
+        "(sampled policy: the goal's figure; the deterministic policy plays one episode). "
+        f"Pipeline: omni expert success {pipe['expert_success']:.3f}, learned DFA "
+        f"{pipe['dfa_states']} states (equivalent to the true one: {pipe['dfa_equivalent']}), "
+        f"whole run {pipe['wall_s']:.0f} s; success by the learned DFA "
+        f"{pipe['success_learned_dfa']:.3f}. One episode: `benchmarks/results/{pipe['gif']}`. "
+        f"Goal (>= {GOAL}): **{'met' if pipe['success_sampled'] >= GOAL else 'not met'}**.",
+    ])
+
+
+def main() -> None:
+    quick_smoke_main(NAME, __doc__, run, markdown)
+
+
+if __name__ == "__main__":
+    main()
