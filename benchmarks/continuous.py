@@ -30,8 +30,16 @@ NAME = "continuous"
 GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
 
 
-def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt"
-             ) -> dict:
+def beep_trace(result) -> list[str]:
+    """The fluents of one episode of the deterministic policy, in order (the pipeline report's
+    ``learner.deterministic_episode``)."""
+    from rbil_jax.imitation import deterministic_episode
+
+    return deterministic_episode(result)
+
+
+def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt",
+             gif: str | None = None) -> dict:
     from rbil_jax.continuous_train import evaluate_continuous, train_continuous
     from rbil_jax.envs.sapientino import TASKS
 
@@ -40,12 +48,19 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
     res = train_continuous(dfa, "smoke" if smoke else "rgb", seed=seed, **(overrides or {}))
     sampled = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1, deterministic=False)
     det = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1)
+    if gif is not None:
+        from rbil_jax.continuous_train import record_episode, save_gif
+
+        path = results_dir(smoke) / gif
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_gif(res.eval_env, record_episode(res), str(path))
     return {
         "run": label, "seed": seed, "overrides": overrides or {}, "env_steps": res.steps,
         "train_wall_s": res.wall_s,
         "episodes": n, "success_sampled": sampled["success_rate"],
         "success_deterministic": det["success_rate"],
-        "mean_steps_success": sampled["mean_steps_success"],
+        "mean_steps_success": sampled["mean_steps_success"], "gif": gif,
+        "deterministic_episode": beep_trace(res),
         "curve": [(s, m.get("eval/episode_bolt_accepted")) for s, m in res.history],
     }
 
@@ -74,6 +89,9 @@ def run_pipeline(smoke: bool) -> dict:
         "success_deterministic": lr["success_rate_greedy"],
         "success_learned_dfa": lr["success_rate_learned_dfa"],
         "mean_steps_success": lr["evaluation"]["mean_steps_success"], "gif": gif.name,
+        "dfa_counterexample": d["dfa"]["counterexample"],
+        "deterministic_episode": lr["deterministic_episode"],
+        "dfa_counterexample_on_seen_symbols": d["dfa"]["counterexample_on_seen_symbols"],
     }
 
 
@@ -82,7 +100,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
     rows = []
     for s in seeds:
         print(f"== true bolt, seed {s}", flush=True)
-        rows.append(run_true(s, smoke))
+        rows.append(run_true(s, smoke, gif="continuous_rgb.gif" if s == 0 else None))
         print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
     if not (quick or smoke):
         print("== ablation: true bolt, seed 1, one shared output layer", flush=True)
@@ -99,7 +117,7 @@ def markdown(result: dict) -> str:
              "-" if r["mean_steps_success"] != r["mean_steps_success"]
              else f"{r['mean_steps_success']:.1f}"]
             for r in result["rows"]]
-    pipe = result["rows"][-1]
+    pipe, first = result["rows"][-1], result["rows"][0]
     return "\n".join([
         "## Continuous learner (brax PPO on `sapientino-continuous`)", "",
         md_table(["run", "seed", "env steps", "train wall s", "success (sampled)",
@@ -109,9 +127,22 @@ def markdown(result: dict) -> str:
         f"Pipeline: omni expert success {pipe['expert_success']:.3f}, learned DFA "
         f"{pipe['dfa_states']} states (equivalent to the true one: {pipe['dfa_equivalent']}), "
         f"whole run {pipe['wall_s']:.0f} s; success by the learned DFA "
-        f"{pipe['success_learned_dfa']:.3f}. One episode: `benchmarks/results/{pipe['gif']}`. "
+        f"{pipe['success_learned_dfa']:.3f}; the learned DFA's shortest word that the true "
+        "DFA judges otherwise, over the symbols the games produce: "
+        f"{_word(pipe.get('dfa_counterexample_on_seen_symbols'))}. "
+        f"GIFs of one deterministic episode: true bolt seed 0 `benchmarks/results/"
+        f"{first.get('gif')}` (its fluents: {_word(first.get('deterministic_episode'))}), "
+        f"pipeline `benchmarks/results/{pipe['gif']}` (its fluents: "
+        f"{_word(pipe.get('deterministic_episode'))}). "
         f"Goal (>= {GOAL}): **{'met' if pipe['success_sampled'] >= GOAL else 'not met'}**.",
     ])
+
+
+def _word(w) -> str:
+    if w is None:
+        return "none (equivalent)"
+    parts = ["&".join(x) if isinstance(x, list | tuple) else str(x) for x in w]
+    return "; ".join(p or "∅" for p in parts) or "ε"
 
 
 def main() -> None:

@@ -502,11 +502,29 @@ def train_continuous_learner(cfg: ImitationConfig, learned: DFA, progress=None):
     return train_continuous(learned, preset, seed=cfg.seed, progress=show, **cfg.learner_ppo)
 
 
+def deterministic_episode(result) -> list[str]:
+    """The fluents of one episode of a :class:`~rbil_jax.continuous_train.ContinuousResult`'s
+    deterministic policy from the fixed start, in order (``"-"`` joins the fluents of one
+    step; steps without any are left out), e.g. ``["red", "green", "blue"]``."""
+    from rbil_jax.continuous_train import record_episode
+
+    env = result.eval_env
+    out = []
+    for st in record_episode(result)[1:]:
+        on = [f for f, b in zip(env.fluent_names, np.asarray(env.fluents(st)).tolist(),
+                                strict=True) if b]
+        if on:
+            out.append("-".join(on))
+    return out
+
+
 def continuous_verdict(cfg: ImitationConfig, result, true_dfa: DFA, learned: DFA) -> dict:
     """Stage 5 with ``learner="continuous"``: ``cfg.eval_episodes`` episodes of the sampled
     policy (``success_rate``) and of the deterministic one (``success_rate_greedy``; env and
     start are deterministic, so that is one episode), judged by the **true** DFA; also the
-    sampled episodes judged by the learned DFA. The report entry for ``data["learner"]``."""
+    sampled episodes judged by the learned DFA, and the fluents of the deterministic episode
+    (``deterministic_episode``, e.g. ``["red", "green", "blue"]``). The report entry for
+    ``data["learner"]``."""
     from rbil_jax.continuous_train import evaluate_continuous
 
     n = int(cfg.eval_episodes)
@@ -515,6 +533,7 @@ def continuous_verdict(cfg: ImitationConfig, result, true_dfa: DFA, learned: DFA
     greedy = evaluate_continuous(result, true_dfa, n_episodes=n, seed=cfg.seed + 1)
     by_learned = evaluate_continuous(result, learned, n_episodes=n, seed=cfg.seed + 1,
                                      deterministic=False)
+    episode = deterministic_episode(result)
     hist = result.history
     curve = {
         "env_steps": [s for s, _ in hist],
@@ -530,6 +549,7 @@ def continuous_verdict(cfg: ImitationConfig, result, true_dfa: DFA, learned: DFA
         "success_rate": sampled["success_rate"],
         "success_rate_greedy": greedy["success_rate"],
         "success_rate_learned_dfa": by_learned["success_rate"],
+        "deterministic_episode": episode,
         "judged_by": "true DFA",
         "evaluation": {
             **sampled, "mean_steps_to_success": sampled["mean_steps_success"],

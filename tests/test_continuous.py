@@ -486,6 +486,8 @@ def test_pipeline_with_the_continuous_learner(tmp_path):
         assert 0.0 <= lr[k] <= 1.0
     assert lr["evaluation"]["n_episodes"] == rep["config"]["eval_episodes"]
     assert lr["curve"]["env_steps"] and lr["env_steps"] >= lr["curve"]["env_steps"][0]
+    names = {"red", "green", "blue", "bad_beep"}
+    assert all(set(step.split("-")) <= names for step in lr["deterministic_episode"])
     for name in ("report.json", "learner.gif", "curves.png", "learned_dfa.json"):
         assert (tmp_path / name).exists(), name
 
@@ -509,3 +511,14 @@ def test_dfa_head_networks_select_the_output_layer_by_the_trailing_one_hot():
     np.testing.assert_array_equal(out2[0], out[0])
     np.testing.assert_array_equal(out2[2], out[2])
     assert not np.allclose(out2[1], out[1])
+
+
+def test_deterministic_episode_lists_the_beeped_fluents_in_order():
+    from rbil_jax.continuous_train import ContinuousResult, make_bolted_env
+    from rbil_jax.imitation import deterministic_episode
+
+    env = make_bolted_env(RGB, {"start_x": 6.5, "start_y": 1.5})  # on the red cell (6, 1)
+    beep = jax.jit(lambda obs, key: jnp.array([0.0, 0.0, 1.0]))  # beep, do not move
+    res = ContinuousResult(beep, None, None, env, env, {}, [], 0, 0.0)
+    # one beep on red, then disarmed (no second beep on the same visit); ends at the horizon
+    assert deterministic_episode(res) == ["red"]
