@@ -65,6 +65,13 @@ class Game:
     def default_task(self) -> str:
         return importlib.import_module(self.module).DEFAULT_TASK
 
+    def task_env_overrides(self, task: str) -> dict[str, Any]:
+        """``make`` overrides a task needs (Minecraft's craft tasks: ``map="craft"``, the map
+        whose items are their fluents); ``{}`` for the others."""
+        maps = getattr(importlib.import_module(self.module), "TASK_MAPS", {})
+        m = maps.get(task, "default")
+        return {} if m == "default" else {"map": m}
+
 
 GAMES: dict[str, Game] = {
     g.name: g
@@ -112,7 +119,8 @@ class ImitationConfig:
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_ppo, learner_ppo: ``PPOConfig`` field overrides on the env's preset.
-      env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``).
+      env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``), on top of
+        what the task needs (:attr:`env_kwargs`: Minecraft's craft tasks get ``map="craft"``).
       quick: tiny budgets (for tests, notebooks and smoke runs).
       chunk_updates: PPO updates between checkpoints.
       learner: ``"grid"`` (the game's variant B, our PPO) or ``"continuous"`` (sapientino
@@ -185,6 +193,12 @@ class ImitationConfig:
     @property
     def task_name(self) -> str:
         return self.task or GAMES[self.game].default_task()
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """``make`` overrides of both variants: what the task needs (e.g. ``map="craft"``
+        for Minecraft's craft tasks), then ``env_overrides`` (which win)."""
+        return {**GAMES[self.game].task_env_overrides(self.task_name), **self.env_overrides}
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -404,7 +418,7 @@ def train_expert(cfg: ImitationConfig, true_dfa: DFA, key, checkpoint=None, prog
 def train_with_bolt(cfg, env_name, ppo_overrides, dfa, key, checkpoint, progress, label):
     """PPO on ``env_name`` with a bolt on ``dfa``: ``(bolted env, params, ppo_cfg,
     policy_params, metrics)``."""
-    env, params = make_env(env_name, cfg.env_overrides)
+    env, params = make_env(env_name, cfg.env_kwargs)
     pcfg = ppo_config(env_name, ppo_overrides, cfg.quick)
     benv = bolted(env, dfa, cfg, pcfg.gamma)
     pp, metrics = train_ppo(benv, params, pcfg, key, checkpoint, cfg.chunk_updates, progress,
@@ -460,7 +474,7 @@ def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key) -> TraceSet:
     ``cfg.trace_stop`` says), labelled by the true DFA, with every prefix: the learned DFA's
     held-out test set."""
     game = GAMES[cfg.game]
-    env, params = make_env(game.learner_env, cfg.env_overrides)
+    env, params = make_env(game.learner_env, cfg.env_kwargs)
     benv = bolted(env, true_dfa, cfg, 0.99, terminate_on=cfg.trace_stop)
     n = int(cfg.heldout_episodes)
     fl, lengths = rollout_fluents(

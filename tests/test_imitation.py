@@ -192,3 +192,20 @@ def test_trace_stop_decides_whether_episodes_run_on_after_a_failure(stop):
 def test_trace_stop_validation():
     with pytest.raises(ValueError, match="trace_stop"):
         im.ImitationConfig(trace_stop="never")
+
+
+def test_a_craft_task_runs_on_the_craft_map():
+    """Minecraft's craft tasks are over the craft map's items (gold, gem): ``--task get_gem``
+    builds both variants on that map (``ImitationConfig.env_kwargs``); user overrides win."""
+    from rbil_jax.imitation import ImitationConfig, imitate
+
+    cfg = ImitationConfig(game="minecraft", task="get_gem", quick=True)
+    assert cfg.env_kwargs == {"map": "craft"}
+    assert ImitationConfig(game="minecraft", quick=True).env_kwargs == {}
+    assert ImitationConfig(game="minecraft", task="get_gem",
+                           env_overrides={"map": "craft", "max_steps_in_episode": 80}
+                           ).env_kwargs["max_steps_in_episode"] == 80
+    rep = imitate(cfg)
+    assert set(rep.learned_dfa.fluents) == {"wood", "grass", "iron", "toolshed", "workbench",
+                                            "factory", "gold", "gem"}
+    assert 0.0 <= rep["learner.success_rate"] <= 1.0

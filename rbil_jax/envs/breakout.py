@@ -52,8 +52,9 @@ paddle moves first, then the ball, towards the target cell ``(x + dx, y + dy)``:
 ``(dy + 1) // 2``, then the remaining bricks (row-major). One-hot positions make catching the
 ball on a chosen paddle cell a near-tabular decision for an MLP, and the bricks tell the learner
 how close each column is to empty (which the bolt's state, only telling which column is next,
-does not): with the earlier five scaled scalars and no bricks, the preset reached 0.04 success,
-with these features 0.8+ (``benchmarks/RESULTS.md``).
+does not). With the earlier five scaled scalars and no bricks the ball preset reached 0.04
+success; with these features, a smaller entropy bonus and 10M steps, 0.80 (preset benchmark,
+seed 0; ``benchmarks/RESULTS.md``).
 
 The task (``TASKS``): empty the columns from left to right; see :func:`left_to_right_task`.
 """
