@@ -226,7 +226,8 @@ def markdown(result: dict) -> str:
             cex = c["counterexample"]
             rows.append([
                 c["config"], c["states"], "yes" if c["equivalent"] else "no",
-                "-" if c["equivalent"] else " ; ".join("&".join(s) or "∅" for s in cex),
+                "-" if c["equivalent"] else (" ; ".join("&".join(s) or "∅" for s in cex)
+                                             or "ε (the empty trace)"),
                 "-" if c["heldout_accuracy"] is None else f"{c['heldout_accuracy']:.3f}",
                 f"{c['success_true_dfa']:.3f}", f"{c['success_learned_dfa']:.3f}",
                 f"{c['learn_s']:.2f}", f"{c['train_s']:.0f}",
