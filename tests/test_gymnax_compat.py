@@ -57,7 +57,7 @@ def test_gymnax_spaces_proxy():
     assert isinstance(proxy.action_space(params), spaces.Discrete)
     assert proxy.action_space(params).n == 3
     box = proxy.observation_space(params)
-    assert isinstance(box, spaces.Box) and box.shape == (5,)
+    assert isinstance(box, spaces.Box) and box.shape == (40,)
     assert proxy.fluent_names == env.fluent_names and proxy.width == env.width
 
 

@@ -47,7 +47,7 @@ paddle moves first, then the ball, towards the target cell ``(x + dx, y + dy)``:
 6. otherwise the ball moves to the target.
 
 (The ball moves diagonally through a corner between two bricks, as in MinAtar.) Observation:
-``float32[(W - paddle_width + 1) + W + H + 3 + 2 + rows * cols]`` (56 with the defaults), all in
+``float32[(W - paddle_width + 1) + W + H + 3 + 2 + rows * cols]`` (40 with the defaults), all in
 ``{0, 1}``: one-hots of the paddle position, ball ``x``, ball ``y``, ``dx + 1`` and
 ``(dy + 1) // 2``, then the remaining bricks (row-major). One-hot positions make catching the
 ball on a chosen paddle cell a near-tabular decision for an MLP, and the bricks tell the learner
