@@ -30,18 +30,11 @@ NAME = "continuous"
 GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
 
 
-def beep_trace(result) -> list[str]:
-    """The fluents of one episode of the deterministic policy, in order (the pipeline report's
-    ``learner.deterministic_episode``)."""
-    from rbil_jax.imitation import deterministic_episode
-
-    return deterministic_episode(result)
-
-
 def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt",
              gif: str | None = None) -> dict:
     from rbil_jax.continuous_train import evaluate_continuous, train_continuous
     from rbil_jax.envs.sapientino import TASKS
+    from rbil_jax.imitation import deterministic_episode
 
     dfa = TASKS["rgb"].dfa()
     n = 64 if smoke else 1000
@@ -60,7 +53,7 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
         "episodes": n, "success_sampled": sampled["success_rate"],
         "success_deterministic": det["success_rate"],
         "mean_steps_success": sampled["mean_steps_success"], "gif": gif,
-        "deterministic_episode": beep_trace(res),
+        "deterministic_episode": deterministic_episode(res),
         "curve": [(s, m.get("eval/episode_bolt_accepted")) for s, m in res.history],
     }
 

@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Imitation learning over heterogeneous agents with restraining bolts.",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    from rbil_jax.imitation import ALGORITHMS, GAMES, ORACLES, ImitationConfig
+    from rbil_jax.imitation import ALGORITHMS, GAMES, LEARNERS, ORACLES, ImitationConfig
 
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
     r.add_argument("game", choices=sorted(GAMES))
@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",
                    help="label whole episodes only")
     r.add_argument("--task", help="a task of the game (default: the game's)")
-    r.add_argument("--learner", choices=("grid", "continuous"),
+    r.add_argument("--learner", choices=LEARNERS,
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")

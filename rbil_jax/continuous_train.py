@@ -370,12 +370,18 @@ def record_episode(
 
 
 def save_gif(env: Any, states: list[Any], path: str, fps: int = 8, scale: int = 48) -> None:
-    """Render ``states`` with ``env.render`` and write an animated GIF (imageio)."""
+    """Render ``states`` with ``env.render`` and write an animated GIF (imageio), atomically."""
+    import io
+
     import imageio.v2 as imageio
+
+    from rbil_jax.io import atomic_write_bytes
 
     frames = [env.render(s, scale=scale) for s in states]
     frames += [frames[-1]] * fps  # hold the last frame a second
-    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    buf = io.BytesIO()
+    imageio.mimsave(buf, frames, format="GIF", duration=1.0 / fps, loop=0)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

@@ -837,8 +837,10 @@ def imitate(
         say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
         data["learner"] = continuous_verdict(cfg, cres, true_dfa, learned_dfa)
         timings["verdict"] = time.perf_counter() - t0
-        learner_params, lenv = cres.params, cres
+        learner_params = cres.params
+        lenv = lparams = lpcfg = None
     else:
+        cres = None
         say(f"[rbil] stage 4/5: learner PPO on {game_spec.learner_env} with the learned bolt")
         lenv, lparams, lpcfg, learner_params, lm = train_learner(
             cfg, learned_dfa, keys[4], ckpt("learner"), say
@@ -863,10 +865,7 @@ def imitate(
     if out is not None:
         atomic_write_json(out / "report.json", data)
         if artifacts:
-            if cfg.learner == "continuous":
-                write_artifacts(report, None, None, None, keys[5], continuous=lenv)
-            else:
-                write_artifacts(report, lenv, lparams, lpcfg, keys[5])
+            write_artifacts(report, lenv, lparams, lpcfg, keys[5], continuous=cres)
     say(summary(report))
     return report
 
@@ -915,10 +914,7 @@ def write_artifacts(report: Report, lenv, lparams, lpcfg, key, continuous=None) 
     if continuous is not None:
         from rbil_jax.continuous_train import record_episode, save_gif
 
-        states = record_episode(continuous)
-        tmp = out / ".learner.gif.tmp.gif"
-        save_gif(continuous.eval_env, states, str(tmp))
-        tmp.replace(out / "learner.gif")
+        save_gif(continuous.eval_env, record_episode(continuous), str(out / "learner.gif"))
         return
     try:
         write_gif(lenv, lparams, lpcfg, report.learner_params, key, out / "learner.gif")

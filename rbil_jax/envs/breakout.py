@@ -62,6 +62,7 @@ The task (``TASKS``): empty the columns from left to right; see :func:`left_to_r
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any
 
 import jax
@@ -385,7 +386,7 @@ class BreakoutBullets(_Breakout):
     def get_obs(self, state: BulletState) -> jax.Array:
         """``float32[W - paddle_width + 1]``: one-hot paddle position."""
         n = self.width - self.paddle_width + 1
-        return (jnp.arange(n, dtype=jnp.int32) == state.paddle).astype(jnp.float32)
+        return jax.nn.one_hot(state.paddle, n, dtype=jnp.float32)
 
     def reset_env(self, key: jax.Array, params: BulletParams) -> tuple[jax.Array, BulletState]:
         self._check_static(params)
@@ -475,10 +476,7 @@ class BreakoutBall(_Breakout):
     def get_obs(self, state: BallState) -> jax.Array:
         """``float32[(W - paddle_width + 1) + W + H + 5 + rows * cols]`` in ``{0, 1}``: one-hot
         paddle, ball x, ball y, ``dx + 1``, ``(dy + 1) // 2``, then the bricks (row-major)."""
-
-        def one_hot(v: jax.Array, n: int) -> jax.Array:
-            return (jnp.arange(n, dtype=jnp.int32) == v).astype(jnp.float32)
-
+        one_hot = partial(jax.nn.one_hot, dtype=jnp.float32)
         return jnp.concatenate([
             one_hot(state.paddle, self.width - self.paddle_width + 1),
             one_hot(state.ball_x, self.width),
