@@ -213,9 +213,6 @@ def train_continuous(
     dfa_heads = bool(cfg.pop("dfa_heads", False))
     preset_bolt = {k: cfg.pop(k) for k in ("shaping", "terminate_on") if k in cfg}
     env_kwargs = {"random_start": bool(cfg.pop("random_start", False)), **(env_kwargs or {})}
-    for name in ("beep_threshold",):  # env options a preset may set
-        if name in cfg:
-            env_kwargs.setdefault(name, cfg.pop(name))
     bolt_kwargs = {"gamma": float(cfg.get("discounting", 0.99)), **preset_bolt,
                    **(bolt_kwargs or {})}
     env = make_bolted_env(dfa, env_kwargs, fail_reward=fail_reward, goal_reward=goal_reward,
