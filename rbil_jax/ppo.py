@@ -72,6 +72,10 @@ class PPOConfig:
       state (Icarte et al. 2018). With one shared output layer, what a stage teaches (never USE
       on the way to the iron) overwrites the next stage's behaviour (USE at the factory).
 
+    ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
+    the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
+    policy that needed them to explore ends near-deterministic where a task asks for precision.
+
     Raises:
       ValueError: a non-positive size, a batch not divisible by ``num_minibatches``, fewer
         timesteps than one update, a rate/coefficient out of range, an unknown activation.
@@ -94,6 +98,7 @@ class PPOConfig:
     hidden_sizes: tuple[int, ...] = (64, 64)
     uniform_coef: float = 0.0
     dfa_heads: bool = False
+    anneal_reg: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -438,8 +443,9 @@ def make_train(
         return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
     if config.anneal_lr:
-        total_steps = n_updates_total * config.update_epochs * config.num_minibatches
-        lr = optax.linear_schedule(config.lr, 0.0, total_steps)
+        lr = optax.linear_schedule(
+            config.lr, 0.0, n_updates_total * config.update_epochs * config.num_minibatches
+        )
     else:
         lr = config.lr
     tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
@@ -529,7 +535,15 @@ def make_train(
         )
         return adv, adv + traj["value"]
 
-    def loss_fn(net_params, mb):
+    total_grad_steps = n_updates_total * config.update_epochs * config.num_minibatches
+
+    def reg_scale(step):
+        """1 at the start, linearly to 0 at the last gradient step with ``anneal_reg``."""
+        if not config.anneal_reg:
+            return 1.0
+        return 1.0 - jnp.minimum(step, total_grad_steps) / total_grad_steps
+
+    def loss_fn(net_params, mb, scale):
         logits, value = network.apply(net_params, mb["obs"])
         logp_all = jax.nn.log_softmax(logits)
         logp = _pick(logp_all, mb["action"])
@@ -547,10 +561,10 @@ def make_train(
         probs = jnp.exp(logp_all)
         entropy = -jnp.sum(probs * logp_all, axis=-1).mean()
         approx_kl = ((ratio - 1.0) - log_ratio).mean()
-        total = pg + config.vf_coef * v_loss - config.ent_coef * entropy
+        total = pg + config.vf_coef * v_loss - scale * config.ent_coef * entropy
         if config.uniform_coef:
             # cross-entropy from the uniform distribution: -(1/A) sum_a log pi(a|s)
-            total = total - config.uniform_coef * logp_all.mean()
+            total = total - scale * config.uniform_coef * logp_all.mean()
         return total, (pg, v_loss, entropy, approx_kl)
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
@@ -563,7 +577,7 @@ def make_train(
         def minibatch_step(ts, idx):
             # gather this minibatch's rows only (no shuffled copy of the whole batch)
             mb = jax.tree.map(lambda x: jnp.take(x, idx, axis=0, mode="clip"), batch)
-            (total, aux), grads = grad_fn(ts.params, mb)
+            (total, aux), grads = grad_fn(ts.params, mb, reg_scale(ts.step))
             ts = ts.apply_gradients(grads=grads)
             return ts, (*aux, jnp.logical_not(jnp.isfinite(total)))
 

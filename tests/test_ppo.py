@@ -115,6 +115,18 @@ def test_uniform_coef_keeps_rare_actions_alive():
     assert float(diff) > 1e-4
 
 
+def test_anneal_reg_decays_the_entropy_bonus_and_uniform_term():
+    """With a strong entropy bonus and uniform term the toy policy stays near uniform; with
+    ``anneal_reg`` both decay to 0 and the policy ends sharper. Before any decay (the first
+    gradient steps) the two runs are the same."""
+    env = toy_env()
+    strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3)
+    kept = jax.jit(make_train(strong, env))(KEY0).metrics["entropy"]
+    decayed = jax.jit(make_train(strong.replace(anneal_reg=True), env))(KEY0).metrics["entropy"]
+    np.testing.assert_allclose(kept[0], decayed[0], rtol=1e-2)
+    assert float(decayed[-1]) < float(kept[-1]) - 0.2, (kept[-1], decayed[-1])
+
+
 def test_dfa_heads_select_the_head_of_the_dfa_state():
     from rbil_jax.ppo import make_network
 
