@@ -77,6 +77,9 @@ def run_pipeline(smoke: bool) -> dict:
         "run": "pipeline (learned bolt)", "seed": d["seed"], "wall_s": wall,
         "timings_s": d["timings_s"], "expert_success": d["expert"]["success_rate"],
         "dfa_states": d["dfa"]["n_states"], "dfa_equivalent": d["dfa"]["equivalent"],
+        "dfa_algorithm": d["dfa"]["algorithm"], "dfa_oracle": d["dfa"]["oracle"],
+        "trace_stop": d["config"]["trace_stop"],
+        "dfa_equivalent_until_accept": d["dfa"]["equivalent_until_accept"],
         "env_steps": lr["env_steps"], "train_wall_s": lr["train_wall_s"],
         "episodes": lr["evaluation"]["n_episodes"], "success_sampled": lr["success_rate"],
         "success_deterministic": lr["success_rate_greedy"],
@@ -118,7 +121,11 @@ def markdown(result: dict) -> str:
         f"Judged by the true rgb DFA on {pipe['episodes']} episodes from the fixed start "
         "(sampled policy: the goal's figure; the deterministic policy plays one episode). "
         f"Pipeline: omni expert success {pipe['expert_success']:.3f}, learned DFA "
-        f"{pipe['dfa_states']} states (equivalent to the true one: {pipe['dfa_equivalent']}), "
+        f"{pipe['dfa_states']} states ({pipe.get('dfa_algorithm')}"
+        + (f", {pipe['dfa_oracle']} oracle" if pipe.get("dfa_oracle") else "")
+        + f", trace_stop {pipe.get('trace_stop')}; equivalent to the true one: "
+        f"{pipe['dfa_equivalent']}, up to the first acceptance: "
+        f"{pipe.get('dfa_equivalent_until_accept')}), "
         f"whole run {pipe['wall_s']:.0f} s; success by the learned DFA "
         f"{pipe['success_learned_dfa']:.3f}; the learned DFA's shortest word that the true "
         "DFA judges otherwise, over the symbols the games produce: "

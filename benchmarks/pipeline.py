@@ -42,7 +42,7 @@ CONFIGS = [  # (label, algorithm, oracle, prefixes)
     ("L* closed + prefixes", "lstar", "closed", True),
     ("L* hybrid (RPNI) + prefixes", "lstar", "hybrid", True),
     ("RPNI", "rpni", "open", False),
-    ("RPNI + prefixes (default)", "rpni", "open", True),
+    ("RPNI + prefixes", "rpni", "open", True),
     ("EDSM + prefixes", "edsm", "open", True),
     ("SAT + prefixes", "sat", "open", True),
 ]
@@ -89,7 +89,13 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
     held = im.heldout_traces(cfg, true_dfa, jax.random.PRNGKey(cfg.seed + 101))
     trained: list[tuple[Any, dict]] = []  # (dfa, learner verdict)
     rows = []
+    from rbil_jax.automata.dfa import equivalent, stop_at_accept
+
+    symbols = sorted(set(held.alphabet()) | {0} | {1 << i for i in range(len(true_dfa.fluents))})
     for label, algorithm, oracle, prefixes in CONFIGS:
+        if (algorithm, prefixes) == (cfg.algorithm, cfg.prefixes) and (
+                algorithm != "lstar" or oracle == cfg.oracle):
+            label += " (default)"
         traces = TraceSet.from_episodes(
             fl, true_dfa, true_dfa.fluents, prefixes=prefixes, drop_empty=True, lengths=lengths
         )
@@ -120,6 +126,8 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
         rows.append({
             "config": label, "algorithm": algorithm, "oracle": oracle, "prefixes": prefixes,
             "states": dfa.n_states, "equivalent": rep["equivalent"],
+            "equivalent_until_accept": equivalent(
+                stop_at_accept(dfa), stop_at_accept(true_dfa), symbols=symbols)[0],
             "counterexample": rep["counterexample"], "heldout_accuracy": rep["accuracy"],
             "heldout_bcr": rep["bcr"], "learn_s": t_learn,
             "queries": info.get("membership_queries"),
@@ -220,12 +228,13 @@ def markdown(result: dict) -> str:
         rows = []
         for c in r["configs"]:
             if "status" in c:
-                rows.append([c["config"], "-", "-", c["status"], "-", "-", "-",
+                rows.append([c["config"], "-", "-", "-", c["status"], "-", "-", "-",
                              f"{c['learn_s']:.2f}", "-"])
                 continue
             cex = c["counterexample"]
             rows.append([
                 c["config"], c["states"], "yes" if c["equivalent"] else "no",
+                {True: "yes", False: "no", None: "-"}[c.get("equivalent_until_accept")],
                 "-" if c["equivalent"] else (" ; ".join("&".join(s) or "∅" for s in cex)
                                              or "ε (the empty trace)"),
                 "-" if c["heldout_accuracy"] is None else f"{c['heldout_accuracy']:.3f}",
@@ -233,7 +242,8 @@ def markdown(result: dict) -> str:
                 f"{c['learn_s']:.2f}", f"{c['train_s']:.0f}",
             ])
         lines.append(md_table(
-            ["configuration", "states", "≡ true", "shortest counterexample",
+            ["configuration", "states", "≡ true", "≡ true up to acceptance",
+             "shortest counterexample",
              "held-out acc.", "learner success (true DFA)", "learner success (learned DFA)",
             "learn s", "learner s"], rows))
     return "\n".join(lines)

@@ -23,7 +23,9 @@ _LAZY: dict[str, str] = {
     "union": "rbil_jax.automata.dfa",
     "complement": "rbil_jax.automata.dfa",
     "distance_to_accept": "rbil_jax.automata.dfa",
+    "ignore_failures": "rbil_jax.automata.dfa",
     "is_sink": "rbil_jax.automata.dfa",
+    "stop_at_accept": "rbil_jax.automata.dfa",
     "compile_ltlf": "rbil_jax.automata.logic",
     "compile_ldlf": "rbil_jax.automata.logic",
     # traces and DFA learning

@@ -158,23 +158,38 @@ def build_parser() -> argparse.ArgumentParser:
         description="Imitation learning over heterogeneous agents with restraining bolts.",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    from rbil_jax.imitation import ALGORITHMS, GAMES, LEARNERS, ORACLES, ImitationConfig
+    from rbil_jax.imitation import (
+        ALGORITHMS,
+        GAMES,
+        LEARNERS,
+        LEARNING_DEFAULTS,
+        ORACLES,
+        TRACE_STOPS,
+        ImitationConfig,
+    )
 
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
     r.add_argument("game", choices=sorted(GAMES))
     r.add_argument("--out", help="output folder (default runs/<game>-<time>)")
     r.add_argument("--seed", type=int, default=0)
     defaults = ImitationConfig()
+    per_game = "; ".join(
+        f"{g}: " + ", ".join(f"{k} {v}" for k, v in GAMES[g].defaults.items())
+        for g in GAMES if GAMES[g].defaults
+    )
     r.add_argument("--algorithm", choices=ALGORITHMS,
-                   help=f"the DFA learner (default {defaults.algorithm})")
+                   help=f"the DFA learner (default {LEARNING_DEFAULTS['algorithm']}; "
+                   f"{per_game})")
     r.add_argument("--oracle", choices=ORACLES,
-                   help=f"L*'s oracle (with --algorithm lstar; default {defaults.oracle}, the "
-                   "paper's)")
+                   help="L*'s oracle (with --algorithm lstar; default "
+                   f"{LEARNING_DEFAULTS['oracle']}, the paper's; {per_game})")
     r.add_argument("--passive", choices=("rpni", "edsm", "sat"),
                    help=f"the passive model behind --oracle hybrid (default {defaults.passive})")
-    r.add_argument("--trace-stop", dest="trace_stop", choices=("accept_or_fail", "accept"),
-                   help="where collected episodes stop: at the goal or the first failure, or "
-                   f"at the goal only (default {defaults.trace_stop})")
+    r.add_argument("--trace-stop", dest="trace_stop", choices=TRACE_STOPS,
+                   help="where collected episodes stop: at the goal (accept), at the goal with "
+                   "the expert going on after a wrong step as if it had not happened (recover), "
+                   f"or also at the first failure (default {LEARNING_DEFAULTS['trace_stop']}; "
+                   f"{per_game})")
     r.add_argument("--prefixes", dest="prefixes", action="store_true", default=None,
                    help="label every prefix of each episode too (default)")
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",

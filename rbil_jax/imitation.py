@@ -37,12 +37,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, equivalent
+from rbil_jax.automata.dfa import DFA, equivalent, stop_at_accept
 from rbil_jax.automata.traces import TraceSet
 from rbil_jax.io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
 
 ALGORITHMS = ("rpni", "edsm", "sat", "lstar")
 ORACLES = ("open", "closed", "hybrid")
+TRACE_STOPS = ("accept", "recover", "accept_or_fail")
 
 
 # --------------------------------------------------------------------------------------------
@@ -58,6 +59,9 @@ class Game:
     expert_env: str
     learner_env: str
     module: str
+    #: the game's own defaults for :data:`LEARNING_DEFAULTS` fields (chosen from the
+    #: configuration table of ``benchmarks/pipeline.py``, see docs/pipeline.md)
+    defaults: dict = dataclasses.field(default_factory=dict)
 
     def tasks(self) -> dict[str, Any]:
         return importlib.import_module(self.module).TASKS
@@ -76,7 +80,11 @@ class Game:
 GAMES: dict[str, Game] = {
     g.name: g
     for g in (
-        Game("sapientino", "sapientino-omni", "sapientino-diff", "rbil_jax.envs.sapientino"),
+        # every passive learner leaves sapientino a loophole after a wrong first beep (e.g.
+        # "blue; green; blue" accepted: a robot learner finds it); L* with the closed oracle on
+        # "recover" traces learns the task exactly up to acceptance (measured, 3 seeds)
+        Game("sapientino", "sapientino-omni", "sapientino-diff", "rbil_jax.envs.sapientino",
+             defaults={"algorithm": "lstar", "oracle": "closed", "trace_stop": "recover"}),
         Game("minecraft", "minecraft-teleport", "minecraft-diff", "rbil_jax.envs.minecraft"),
         Game("breakout", "breakout-bullets", "breakout-ball", "rbil_jax.envs.breakout"),
     )
@@ -86,6 +94,11 @@ GAMES: dict[str, Game] = {
 # --------------------------------------------------------------------------------------------
 # configuration
 # --------------------------------------------------------------------------------------------
+
+#: the defaults of the :class:`ImitationConfig` fields a game may choose (``Game.defaults``);
+#: RPNI with prefix labelling on episodes that run on after a failure: on Minecraft the passive
+#: learners are exact where L* with the closed oracle grows past 300 states
+LEARNING_DEFAULTS = {"algorithm": "rpni", "oracle": "open", "trace_stop": "accept"}
 
 #: learner kinds (``ImitationConfig.learner``)
 LEARNERS = ("grid", "continuous")
@@ -99,7 +112,11 @@ class ImitationConfig:
       game: a key of :data:`GAMES`.
       task: a task name of the game (``None``: its default).
       seed: the run's seed (expert, traces, learner and evaluation keys derive from it).
-      algorithm, oracle, passive: the DFA learner (see :func:`rbil_jax.learn_dfa`).
+      algorithm, oracle, passive: the DFA learner (see :func:`rbil_jax.learn_dfa`);
+        ``algorithm``, ``oracle`` and ``trace_stop`` left ``None`` take the game's default
+        (:attr:`Game.defaults`, else :data:`LEARNING_DEFAULTS`): RPNI with prefixes on
+        episodes that run on after a failure, and for Sapientino L* with the closed oracle on
+        ``"recover"`` episodes.
       prefixes: label every prefix of each episode too.
       n_episodes: expert episodes collected for traces.
       epsilon: share of random actions in the expert's episodes.
@@ -111,11 +128,16 @@ class ImitationConfig:
       terminate_on: the training bolts' termination (``"accept"``: a failed episode runs on in
         the sink until the horizon, so failing is never a shortcut out of the step costs).
         Evaluation always stops at acceptance or failure.
-      trace_stop: where the collected (and held-out) episodes stop: ``"accept"`` (default:
+      trace_stop: where the collected (and held-out) episodes stop: ``"accept"`` (default
+        except Sapientino:
         at the goal or the horizon; they run on after a failure, so the
         negatives show what follows a wrong step: without them nothing in the data tells
         "green; blue" apart from "red; green; blue", RPNI merges the two and the learner takes
-        the shortcut, measured) or ``"accept_or_fail"`` (also at the first failure).
+        the shortcut, measured), ``"recover"`` (as ``"accept"``, but the expert's bolt
+        ignores a failing step (:func:`rbil_jax.automata.dfa.ignore_failures`), so after a
+        wrong step the expert goes on with the task: the negatives then include "a wrong step,
+        then the whole task", which tells a failure apart from an idle step; the labels are
+        still the true DFA's) or ``"accept_or_fail"`` (also at the first failure).
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_ppo, learner_ppo: ``PPOConfig`` field overrides on the env's preset.
@@ -132,8 +154,8 @@ class ImitationConfig:
     game: str = "sapientino"
     task: str | None = None
     seed: int = 0
-    algorithm: str = "rpni"
-    oracle: str = "open"
+    algorithm: str | None = None
+    oracle: str | None = None
     passive: str = "rpni"
     prefixes: bool = True
     n_episodes: int = 2000
@@ -143,7 +165,7 @@ class ImitationConfig:
     shaping: str = "progress"
     fail_reward: float = 0.0
     terminate_on: str = "accept"
-    trace_stop: str = "accept"
+    trace_stop: str | None = None
     eval_episodes: int = 1000
     heldout_episodes: int = 1000
     expert_ppo: dict = dataclasses.field(default_factory=dict)
@@ -156,6 +178,9 @@ class ImitationConfig:
     def __post_init__(self):
         if self.game not in GAMES:
             raise ValueError(f"unknown game {self.game!r}; valid: {sorted(GAMES)}")
+        for name, value in LEARNING_DEFAULTS.items():  # None: the game's default
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, GAMES[self.game].defaults.get(name, value))
         tasks = GAMES[self.game].tasks()
         if self.task is not None and self.task not in tasks:
             raise ValueError(
@@ -167,9 +192,9 @@ class ImitationConfig:
             raise ValueError(f"unknown oracle {self.oracle!r}; valid: {list(ORACLES)}")
         if self.shaping not in ("progress", "potential", "none"):
             raise ValueError(f"unknown shaping {self.shaping!r}; valid: progress, potential, none")
-        if self.trace_stop not in ("accept", "accept_or_fail"):
+        if self.trace_stop not in TRACE_STOPS:
             raise ValueError(
-                f"unknown trace_stop {self.trace_stop!r}; valid: accept, accept_or_fail"
+                f"unknown trace_stop {self.trace_stop!r}; valid: {', '.join(TRACE_STOPS)}"
             )
         if self.terminate_on not in ("accept", "accept_or_fail"):
             raise ValueError(
@@ -245,6 +270,18 @@ def make_env(name: str, overrides: dict):
     from rbil_jax.envs.base import make
 
     return make(name, **overrides)
+
+
+def trace_env(env, true_dfa: DFA, cfg: ImitationConfig, gamma: float):
+    """``env`` with the bolt that stops collected (and held-out) episodes as
+    ``cfg.trace_stop`` says: on the true DFA, or for ``"recover"`` on
+    :func:`~rbil_jax.automata.dfa.ignore_failures` of it (same states, so the expert's
+    observation keeps its size), stopping at acceptance."""
+    if cfg.trace_stop == "recover":
+        from rbil_jax.automata.dfa import ignore_failures
+
+        return bolted(env, ignore_failures(true_dfa), cfg, gamma, terminate_on="accept")
+    return bolted(env, true_dfa, cfg, gamma, terminate_on=cfg.trace_stop)
 
 
 def bolted(env, dfa: DFA, cfg: ImitationConfig, gamma: float, terminate_on: str | None = None):
@@ -441,8 +478,8 @@ def collect_traces(
     eps[n - n_random :] = 1.0  # the last share plays uniformly at random
     network = make_network(pcfg, int(benv.action_space(params).n), benv)
     act = policy_actor(network, policy_params)
-    # each episode stops at the goal (and, by default, at the first failure)
-    cenv = bolted(benv.env, true_dfa, cfg, pcfg.gamma, terminate_on=cfg.trace_stop)
+    # each episode stops at the goal or the horizon (or at the first failure: trace_stop)
+    cenv = trace_env(benv.env, true_dfa, cfg, pcfg.gamma)
     fl, lengths = rollout_fluents(cenv, params, act, key, n, horizon(params), eps)
     traces = TraceSet.from_episodes(
         fl, true_dfa, benv.fluent_names, prefixes=cfg.prefixes, drop_empty=True, lengths=lengths
@@ -475,7 +512,7 @@ def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key) -> TraceSet:
     held-out test set."""
     game = GAMES[cfg.game]
     env, params = make_env(game.learner_env, cfg.env_kwargs)
-    benv = bolted(env, true_dfa, cfg, 0.99, terminate_on=cfg.trace_stop)
+    benv = trace_env(env, true_dfa, cfg, 0.99)
     n = int(cfg.heldout_episodes)
     fl, lengths = rollout_fluents(
         benv, params, random_actor(int(benv.action_space(params).n)), key, n, horizon(params),
@@ -806,6 +843,9 @@ def imitate(
     seen = set(held.alphabet()) | (set(traces.alphabet()) if traces is not None else set())
     seen.add(0)
     eq_seen, cex_seen = equivalent(learned_dfa, true_dfa, symbols=seen)
+    # and judged at the first acceptance, where the learner's bolt ends the episode
+    eq_stop, cex_stop = equivalent(stop_at_accept(learned_dfa), stop_at_accept(true_dfa),
+                                   symbols=seen)
     timings["heldout"] = time.perf_counter() - t0
     data["dfa"] = {
         "source": source,
@@ -818,13 +858,17 @@ def imitate(
         "counterexample_on_seen_symbols": None if cex_seen is None else [
             sorted(v) for v in cex_seen],
         "seen_symbols": sorted(seen),
+        "equivalent_until_accept": bool(eq_stop),
+        "counterexample_until_accept": None if cex_stop is None else [
+            sorted(v) for v in cex_stop],
         "heldout_accuracy": rep["accuracy"],
         "heldout_bcr": rep["bcr"],
         "report": rep,
         "info": info,
     }
     say(f"[rbil]   learned DFA: {learned_dfa.n_states} states, equivalent to the true DFA: "
-        f"{rep['equivalent']}, held-out accuracy {rep['accuracy']:.3f}")
+        f"{rep['equivalent']} (up to the first acceptance, on the game's symbols: {eq_stop}), "
+        f"held-out accuracy {rep['accuracy']:.3f}")
 
     # 4. learner
     t0 = time.perf_counter()
@@ -999,7 +1043,9 @@ def summary(report: Report) -> str:
                                                       if d["dfa"]["oracle"] else "")),
         ("learned DFA states", f"{d['dfa']['n_states']} (true: {report.true_dfa.n_states})"),
         ("equivalent to true DFA", f"{d['dfa']['equivalent']} (on the symbols the game "
-                                   f"produces: {d['dfa']['equivalent_on_seen_symbols']})"),
+                                   f"produces: {d['dfa']['equivalent_on_seen_symbols']}; "
+                                   "and up to the first acceptance: "
+                                   f"{d['dfa'].get('equivalent_until_accept')})"),
         ("held-out accuracy", _fmt(d["dfa"]["heldout_accuracy"])),
         ("learner success (true DFA)", _fmt(d["learner"]["success_rate"])
          + f"  (greedy {_fmt(d['learner'].get('success_rate_greedy'))}, by the learned DFA "

@@ -237,3 +237,47 @@ def test_equivalence_restricted_to_symbols():
     ok, cex = D.equivalent(d, e)
     assert not ok and cex == [frozenset({"a", "b"}), frozenset({"b"})]
     assert D.equivalent(d, e, symbols=[0, 1, 2]) == (True, None)
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_dfas(k=2))
+def test_ignore_failures_skips_exactly_the_steps_into_a_sink(d):
+    """A run of ``ignore_failures(d)`` is the run of ``d`` on the word with every step that
+    would take a live state into a rejecting sink dropped (checked on every word up to
+    length 4, by a host loop over ``d``'s own table); same states, acceptance, initial."""
+    r = D.ignore_failures(d)
+    assert r.n_states == d.n_states and int(r.initial) == int(d.initial)
+    np.testing.assert_array_equal(r.accepting, d.accepting)
+    t, sink = np.asarray(d.transitions), D.is_sink(d)
+    for w in words(d.n_symbols, 4):
+        q = int(d.initial)
+        for s in w:
+            nxt = int(t[q, s])
+            q = q if sink[nxt] and not sink[q] else nxt
+        assert r.run_host(list(w)) == q, w
+
+
+def test_ignore_failures_on_a_sequence_task():
+    """rgb: a bad beep (or blue first) is a failure for the true DFA and is skipped by
+    ignore_failures, so "bad_beep; red; green; blue" is accepted by the latter only."""
+    from rbil_jax.envs.sapientino import TASKS
+
+    true = TASKS["rgb"].dfa()
+    r = D.ignore_failures(true)
+    word = [{"bad_beep"}, {"red"}, {"green"}, {"blue"}]
+    assert not true.accepts(word) and r.accepts(word)
+    assert r.accepts([{"red"}, {"blue"}, {"green"}, {"blue"}])
+    assert not r.accepts([{"green"}, {"blue"}])
+    assert true.accepts(word[1:]) and r.accepts(word[1:])
+    # the sink is still in the table, but no longer reachable
+    assert D.is_sink(r).any() and not D.reachable(r)[D.is_sink(r)].any()
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_dfas(k=2))
+def test_stop_at_accept_accepts_the_words_with_an_accepted_prefix(d):
+    s = D.stop_at_accept(d)
+    assert s.n_states == d.n_states
+    for w in words(d.n_symbols, 4):
+        w = list(w)
+        assert s.accepts(w) == any(d.accepts(w[:i]) for i in range(len(w) + 1)), w

@@ -189,6 +189,61 @@ def test_trace_stop_decides_whether_episodes_run_on_after_a_failure(stop):
         assert after == 0
 
 
+@pytest.mark.parametrize("stop", ["accept", "recover", "accept_or_fail"])
+def test_trace_env_after_a_wrong_beep(stop):
+    """A bad beep on the start cell, then red, green, blue (scripted on sapientino-omni): the
+    trace bolt of ``"recover"`` ignores the failure (its DFA state stays at the start) and
+    stops the episode at blue; ``"accept"`` runs on in the sink; ``"accept_or_fail"`` stops
+    at the bad beep. The true DFA labels the word negative in every case."""
+    import jax
+    import numpy as np
+
+    left, right, down, beep = 0, 2, 3, 4
+    script = [beep, left, left, down, beep, down, right, right, right, beep, right, right, beep]
+    cfg = im.ImitationConfig(game="sapientino", trace_stop=stop)
+    _, true_dfa = im.true_task(cfg)
+    env, params = im.make_env("sapientino-omni", {})
+    benv = im.trace_env(env, true_dfa, cfg, 0.99)
+    key = jax.random.PRNGKey(0)
+    _, state = benv.reset_env(key, params)
+    q0 = int(true_dfa.initial)
+    ended_at, word = None, []
+    for i, a in enumerate(script):
+        _, state, _, term, info = benv.step_env(key, state, a, params)
+        fl = np.asarray(info["fluents"])
+        if fl.any():
+            word.append({n for n, v in zip(benv.fluent_names, fl, strict=True) if v})
+        if i == 0 and stop == "recover":
+            assert int(info["dfa_state"][0]) == q0  # the failure is ignored
+        if bool(term):
+            ended_at = i
+            break
+    assert not true_dfa.accepts(word)
+    if stop == "recover":
+        assert ended_at == len(script) - 1
+        assert word == [{"bad_beep"}, {"red"}, {"green"}, {"blue"}]
+    elif stop == "accept":
+        assert ended_at is None and len(word) == 4
+    else:
+        assert ended_at == 0
+
+
+def test_learning_defaults_are_the_games():
+    """``algorithm``, ``oracle`` and ``trace_stop`` left unset take the game's default (the
+    table's choice: Sapientino L* closed on "recover" episodes, the others RPNI); a value the
+    user gives wins, and the resolved values are what the config (and its digest) records."""
+    sap = im.ImitationConfig(game="sapientino")
+    assert (sap.algorithm, sap.oracle, sap.trace_stop) == ("lstar", "closed", "recover")
+    mc = im.ImitationConfig(game="minecraft")
+    assert (mc.algorithm, mc.oracle, mc.trace_stop) == ("rpni", "open", "accept")
+    mine = im.ImitationConfig(game="sapientino", algorithm="rpni", trace_stop="accept")
+    assert (mine.algorithm, mine.oracle, mine.trace_stop) == ("rpni", "closed", "accept")
+    assert sap.to_dict()["algorithm"] == "lstar"
+    explicit = im.ImitationConfig(game="sapientino", algorithm="lstar", oracle="closed",
+                                  trace_stop="recover")
+    assert explicit.digest() == sap.digest()
+
+
 def test_trace_stop_validation():
     with pytest.raises(ValueError, match="trace_stop"):
         im.ImitationConfig(trace_stop="never")

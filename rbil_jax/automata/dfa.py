@@ -577,6 +577,35 @@ def is_sink(dfa: DFA) -> np.ndarray:
     return distance_to_accept(dfa) < 0
 
 
+def ignore_failures(dfa: DFA) -> DFA:
+    """The same table, except that a step from a live state into a rejecting sink stays in
+    that state: a run "carries on as if the failing step had not happened".
+
+    Same states, acceptance and initial state as ``dfa`` (so a bolt's one-hot of it has the
+    same size); the sinks stay in the table, unreachable from the initial state unless it is
+    itself a sink. Used to collect traces where an agent that made a wrong step still goes
+    on to do the task (:class:`rbil_jax.imitation.ImitationConfig` ``trace_stop="recover"``).
+    """
+    a = dfa.numpy()
+    t = np.asarray(a.transitions)
+    sink = is_sink(a)
+    stay = np.broadcast_to(np.arange(t.shape[0])[:, None], t.shape)
+    t = np.where(sink[t] & ~sink[:, None], stay, t)
+    return DFA.create(t, np.asarray(a.accepting), int(a.initial), a.fluents)
+
+
+def stop_at_accept(dfa: DFA) -> DFA:
+    """The same table with every accepting state made absorbing: the language of words
+    judged at their first acceptance, which is all a bolt that ends the episode there
+    (``terminate_on="accept"``) can tell apart. Two DFAs whose ``stop_at_accept`` are
+    equivalent pay a learner on exactly the same episodes."""
+    a = dfa.numpy()
+    t = np.array(a.transitions)
+    acc = np.asarray(a.accepting, bool)
+    t[acc] = np.flatnonzero(acc)[:, None]
+    return DFA.create(t, acc, int(a.initial), a.fluents)
+
+
 def random_dfa(
     rng: np.random.Generator, n_states: int, fluents: Sequence[str], p_accept: float = 0.5
 ) -> DFA:
