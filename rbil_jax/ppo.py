@@ -72,13 +72,6 @@ class PPOConfig:
       state (Icarte et al. 2018). With one shared output layer, what a stage teaches (never USE
       on the way to the iron) overwrites the next stage's behaviour (USE at the factory).
 
-    ``restart_share`` (default 0) is the share of episode ends after which an env restarts
-    from a state its batch visited in the previous update (one drawn per env and update,
-    uniformly over that rollout's steps and envs; env and bolt state together, so a DFA state
-    always matches its game state) instead of a fresh reset. Late stages of a long task
-    (Breakout's end games) are then practised from the start of training, not only when a
-    whole episode reaches them. Episode statistics count a restarted episode from its restart.
-
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
     policy that needed them to explore ends near-deterministic where a task asks for precision.
@@ -106,7 +99,6 @@ class PPOConfig:
     uniform_coef: float = 0.0
     dfa_heads: bool = False
     anneal_reg: bool = False
-    restart_share: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -138,8 +130,6 @@ class PPOConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
-        if not 0.0 <= self.restart_share <= 1.0:
-            raise ValueError(f"restart_share must be in [0, 1], got {self.restart_share}")
         for name in ("ent_coef", "vf_coef", "uniform_coef"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -313,10 +303,6 @@ class RunnerState:
     ep_return: jax.Array
     ep_length: jax.Array
     update: jax.Array
-    #: with ``restart_share > 0``: one restart candidate per env (a state of the previous
-    #: rollout and its observation); ``None`` otherwise
-    restart_state: Any = None
-    restart_obs: Any = None
 
 
 @struct.dataclass
@@ -448,7 +434,6 @@ def make_train(
     n_actions = int(space.n)
     network = make_network(config, n_actions, env)
     n_env, n_steps = config.num_envs, config.num_steps
-    restarts = config.restart_share > 0
     n_updates_total = config.num_updates
     sharding = _env_sharding(n_env, devices)
 
@@ -490,28 +475,11 @@ def make_train(
             ep_return=jnp.zeros(n_env, jnp.float32),
             ep_length=jnp.zeros(n_env, jnp.int32),
             update=jnp.int32(0),
-            restart_state=constrain(env_state) if restarts else None,
-            restart_obs=constrain(obs) if restarts else None,
         )
 
-    def restart(runner, obs, env_state, done, u):
-        """Envs whose episode ended and whose draw ``u`` < ``restart_share`` take their restart
-        candidate instead of the env's fresh reset."""
-        take = jnp.logical_and(done, u < config.restart_share)
-
-        def pick(cand, new):
-            m = take.reshape(take.shape + (1,) * (new.ndim - 1))
-            return jnp.where(m, cand, new)
-
-        return (pick(runner.restart_obs, obs),
-                jax.tree.map(pick, runner.restart_state, env_state))
-
     def rollout_step(runner, noise):
-        if restarts:
-            gumbel, step_keys, u = constrain(noise)
-        else:
-            gumbel, step_keys = constrain(noise)
-        obs_in, state_in = runner.obs, runner.env_state
+        gumbel, step_keys = constrain(noise)
+        obs_in = runner.obs
         logits, value = network.apply(runner.train_state.params, obs_in)
         # Gumbel-max sampling, as jax.random.categorical, with noise drawn for the whole
         # rollout at once (one RNG call per update instead of several per step: on XLA:CPU
@@ -523,8 +491,6 @@ def make_train(
         obs = constrain(_flat(obs, 1))
         env_state = constrain(env_state)
         done = jnp.asarray(done, bool)
-        if restarts:
-            obs, env_state = restart(runner, obs, env_state, done, u)
         reward = jnp.asarray(reward, jnp.float32)
         logged = jnp.asarray(info.get("unshaped_reward", reward), jnp.float32)
         ep_ret = runner.ep_return + logged
@@ -553,8 +519,6 @@ def make_train(
             "succ": success,
             "fail": failed,
         }
-        if restarts:
-            traj["state"] = state_in
         return runner, traj
 
     def gae(traj, last_value):
@@ -628,18 +592,7 @@ def make_train(
             jax.random.gumbel(k_act, (n_steps, n_env, n_actions), jnp.float32),
             keys.reshape((n_steps, n_env) + keys.shape[1:]),
         )
-        if restarts:
-            key, k_u, k_pick = jax.random.split(key, 3)
-            noise = (*noise, jax.random.uniform(k_u, (n_steps, n_env)))
         runner, traj = jax.lax.scan(rollout_step, runner, noise)
-        if restarts:
-            # next update's candidates: one visited (step, env) state per env
-            flat = jax.tree.map(lambda x: x.reshape((n_steps * n_env,) + x.shape[2:]),
-                                (traj["obs"], traj.pop("state")))
-            idx = jax.random.randint(k_pick, (n_env,), 0, n_steps * n_env)
-            cand_obs, cand_state = jax.tree.map(lambda x: jnp.take(x, idx, axis=0), flat)
-            runner = runner.replace(restart_obs=constrain(cand_obs),
-                                    restart_state=constrain(cand_state))
         donef = traj["done"].astype(jnp.float32)
         stats = {
             "episodes": donef.sum(),

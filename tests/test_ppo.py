@@ -127,30 +127,6 @@ def test_anneal_reg_decays_the_entropy_bonus_and_uniform_term():
     assert float(decayed[-1]) < float(kept[-1]) - 0.2, (kept[-1], decayed[-1])
 
 
-def test_restart_candidates_are_visited_states_with_their_observations():
-    """``restart_share``: after an update each env's restart candidate is a state of that
-    update's rollout (mid-episode for some envs) with its own observation: the corridor's
-    one-hot position and the one-hot of the same state's DFA state. A run with restarts
-    differs from one without, which is unchanged by the option's existence."""
-    env = toy_env()
-    cfg = TOY.replace(total_timesteps=16 * 16 * 3, restart_share=1.0)
-    train = make_train(cfg, env)
-    runner, _ = jax.jit(lambda r: train.run(r, 2))(train.init(KEY0))
-    obs, st = jax.device_get((runner.restart_obs, runner.restart_state))
-    n = env.env.length
-    np.testing.assert_array_equal(np.argmax(obs[:, :n], 1), st.env_state.pos)
-    np.testing.assert_array_equal(np.argmax(obs[:, n:], 1), st.bolt.q[:, 0])
-    assert (np.asarray(st.env_state.time) > 0).any()
-    base = jax.jit(make_train(cfg.replace(restart_share=0.0), env))(KEY0)
-    plain = jax.jit(make_train(TOY.replace(total_timesteps=16 * 16 * 3), env))(KEY0)
-    for k in plain.metrics:
-        np.testing.assert_array_equal(base.metrics[k], plain.metrics[k], err_msg=k)
-    with_restarts = jax.jit(train)(KEY0)
-    assert not np.allclose(with_restarts.metrics["episode_length"], base.metrics["episode_length"])
-    with pytest.raises(ValueError, match="restart_share"):
-        PPOConfig(restart_share=1.5)
-
-
 def test_dfa_heads_select_the_head_of_the_dfa_state():
     from rbil_jax.ppo import make_network
 
