@@ -196,6 +196,33 @@ PRESETS: dict[str, PPOConfig] = {
 # --------------------------------------------------------------------------------------------
 
 
+def orthogonal(scale: float = 1.0):
+    """flax's ``nn.initializers.orthogonal(scale)``, the same values, except that under
+    ``jax.vmap`` (e.g. ``jax.vmap(train)`` over seed keys) the batch of QR factorisations runs
+    one matrix at a time (``lax.map``) instead of as one batched LAPACK call: on XLA:CPU
+    (jaxlib 0.10.2) the batched call's ``ParallelBatchMap`` deadlocked the second or third call
+    of a compiled ``jit(vmap(train))`` over 4 seeds (a native stack showed it waiting in
+    ``jax::QrFactorization``)."""
+    base = nn.initializers.orthogonal(scale)
+
+    def init(key: jax.Array, shape: Sequence[int], dtype: Any = jnp.float32) -> jax.Array:
+        shape = tuple(int(d) for d in shape)
+
+        @jax.custom_batching.custom_vmap
+        def one(k):
+            return base(k, shape, dtype)
+
+        @one.def_vmap
+        def _batched(axis_size, in_batched, k):
+            if not in_batched[0]:
+                return one(k), False
+            return jax.lax.map(one, k), True
+
+        return one(key)
+
+    return init
+
+
 class ActorCritic(nn.Module):
     """Separate actor and critic MLPs on ``float32[B, D]`` observations.
 
@@ -216,16 +243,16 @@ class ActorCritic(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         act = ACTIVATIONS[self.activation]
-        hid = nn.initializers.orthogonal(np.sqrt(2))
+        hid = orthogonal(np.sqrt(2))
         zeros = nn.initializers.zeros
         sizes = tuple(self.hidden_sizes)
         actor = [nn.Dense(h, kernel_init=hid, bias_init=zeros) for h in sizes]
         k = max(self.heads, 1)
         actor.append(nn.Dense(
-            self.num_actions * k, kernel_init=nn.initializers.orthogonal(0.01), bias_init=zeros
+            self.num_actions * k, kernel_init=orthogonal(0.01), bias_init=zeros
         ))
         critic = [nn.Dense(h, kernel_init=hid, bias_init=zeros) for h in sizes]
-        critic.append(nn.Dense(k, kernel_init=nn.initializers.orthogonal(1.0), bias_init=zeros))
+        critic.append(nn.Dense(k, kernel_init=orthogonal(1.0), bias_init=zeros))
         if self.is_initializing():
             a, c = x, x
             for la, lc in zip(actor[:-1], critic[:-1], strict=True):

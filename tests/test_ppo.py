@@ -235,6 +235,51 @@ def test_vmap_over_seeds(toy_train, toy_result):
     assert np.nanmean(many.metrics["goal_success"][:, -5:], axis=1).min() > 0.9
 
 
+REPEATED_VMAP_SCRIPT = textwrap.dedent("""
+    import sys
+    sys.path[:0] = [{root!r}, {tests!r}]
+    import jax
+    from test_ppo import TOY, toy_env
+    from rbil_jax.ppo import make_train
+    env = toy_env()
+    cfg = TOY.replace(num_envs=64, total_timesteps=64 * 16 * 2)
+    fn = jax.jit(jax.vmap(make_train(cfg, env))).lower(
+        jax.random.split(jax.random.PRNGKey(0), 4)).compile()
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    for _ in range(6):
+        jax.block_until_ready(fn(keys))
+    print("OK")
+""")
+
+
+def test_compiled_vmap_over_seeds_can_be_called_again():
+    """A compiled ``jit(vmap(train))`` over 4 seeds, called 6 times. With flax's orthogonal
+    initialiser (a batched LAPACK QR under vmap) XLA:CPU deadlocked on the second or third call
+    in most runs on this machine; :func:`rbil_jax.ppo.orthogonal` maps the QRs one by one."""
+    script = REPEATED_VMAP_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=180, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "OK" in proc.stdout
+
+
+@pytest.mark.parametrize("shape", [(45, 128), (128, 128), (128, 15), (64, 1)])
+def test_orthogonal_init_equals_flax_with_and_without_vmap(shape):
+    import flax.linen as nn
+
+    from rbil_jax.ppo import orthogonal
+
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    ours = jax.jit(jax.vmap(lambda k: orthogonal(0.5)(k, shape)))(keys)
+    theirs = np.stack([nn.initializers.orthogonal(0.5)(k, shape) for k in keys])
+    np.testing.assert_array_equal(ours, theirs)
+    np.testing.assert_array_equal(orthogonal(0.5)(keys[0], shape), theirs[0])
+    q = np.asarray(theirs[0]) / 0.5
+    small = min(shape)
+    gram = q.T @ q if shape[0] >= shape[1] else q @ q.T
+    np.testing.assert_allclose(gram, np.eye(small), atol=1e-5)
+
+
 # ------------------------------------------------------------------------------ permutation
 
 
