@@ -91,7 +91,6 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
     rows = []
     from rbil_jax.automata.dfa import equivalent, stop_at_accept
 
-    symbols = sorted(set(held.alphabet()) | {0} | {1 << i for i in range(len(true_dfa.fluents))})
     for label, algorithm, oracle, prefixes in CONFIGS:
         if (algorithm, prefixes) == (cfg.algorithm, cfg.prefixes) and (
                 algorithm != "lstar" or oracle == cfg.oracle):
@@ -127,7 +126,8 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
             "config": label, "algorithm": algorithm, "oracle": oracle, "prefixes": prefixes,
             "states": dfa.n_states, "equivalent": rep["equivalent"],
             "equivalent_until_accept": equivalent(
-                stop_at_accept(dfa), stop_at_accept(true_dfa), symbols=symbols)[0],
+                stop_at_accept(dfa), stop_at_accept(true_dfa),
+                symbols=im.seen_symbols(held, traces))[0],
             "counterexample": rep["counterexample"], "heldout_accuracy": rep["accuracy"],
             "heldout_bcr": rep["bcr"], "learn_s": t_learn,
             "queries": info.get("membership_queries"),

@@ -60,7 +60,7 @@ class Game:
     learner_env: str
     module: str
     #: the game's own defaults for :data:`LEARNING_DEFAULTS` fields (chosen from the
-    #: configuration table of ``benchmarks/pipeline.py``, see docs/pipeline.md)
+    #: configuration table of ``benchmarks/pipeline.py``; README and docs/continuous.md say why)
     defaults: dict = dataclasses.field(default_factory=dict)
 
     def tasks(self) -> dict[str, Any]:
@@ -270,6 +270,17 @@ def make_env(name: str, overrides: dict):
     from rbil_jax.envs.base import make
 
     return make(name, **overrides)
+
+
+def seen_symbols(*trace_sets: TraceSet | None) -> set[int]:
+    """The symbols (valuations) that occur in ``trace_sets`` (``None`` entries skipped), plus
+    the empty valuation 0: what the games produce, over which DFAs that differ only on symbols
+    no episode can contain count as equivalent for the bolt."""
+    seen = {0}
+    for t in trace_sets:
+        if t is not None:
+            seen |= set(t.alphabet())
+    return seen
 
 
 def trace_env(env, true_dfa: DFA, cfg: ImitationConfig, gamma: float):
@@ -840,8 +851,7 @@ def imitate(
     rep = dfa_report(learned_dfa, true_dfa, held, info)
     # equivalence over the valuations the games produce (the traces' alphabet): DFAs that differ
     # only on symbols no episode can contain are equivalent for the bolt
-    seen = set(held.alphabet()) | (set(traces.alphabet()) if traces is not None else set())
-    seen.add(0)
+    seen = seen_symbols(held, traces)
     eq_seen, cex_seen = equivalent(learned_dfa, true_dfa, symbols=seen)
     # and judged at the first acceptance, where the learner's bolt ends the episode
     eq_stop, cex_stop = equivalent(stop_at_accept(learned_dfa), stop_at_accept(true_dfa),

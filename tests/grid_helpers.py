@@ -16,6 +16,12 @@ import rbil_jax
 
 KEY = jax.random.PRNGKey(0)
 
+#: sapientino-omni actions
+LEFT, UP, RIGHT, DOWN, BEEP, NOP = range(6)
+#: LEFT LEFT DOWN BEEP -> red at (1, 3); DOWN RIGHT RIGHT RIGHT BEEP -> green at (4, 4);
+#: RIGHT RIGHT BEEP -> blue at (6, 4) (the default map, from the start cell (3, 2), blank)
+RGB_SCRIPT = [LEFT, LEFT, DOWN, BEEP, DOWN, RIGHT, RIGHT, RIGHT, BEEP, RIGHT, RIGHT, BEEP]
+
 #: ``(dx, dy)`` of one step forward by heading (0 N, 1 E, 2 S, 3 W), for the reference models
 FORWARD = {0: (0, -1), 1: (1, 0), 2: (0, 1), 3: (-1, 0)}
 

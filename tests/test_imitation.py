@@ -197,9 +197,9 @@ def test_trace_env_after_a_wrong_beep(stop):
     at the bad beep. The true DFA labels the word negative in every case."""
     import jax
     import numpy as np
+    from grid_helpers import BEEP, RGB_SCRIPT
 
-    left, right, down, beep = 0, 2, 3, 4
-    script = [beep, left, left, down, beep, down, right, right, right, beep, right, right, beep]
+    script = [BEEP] + RGB_SCRIPT  # a bad beep on the (blank) start cell, then the task
     cfg = im.ImitationConfig(game="sapientino", trace_stop=stop)
     _, true_dfa = im.true_task(cfg)
     env, params = im.make_env("sapientino-omni", {})

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from grid_helpers import KEY, rollout, true_names
+from grid_helpers import BEEP, DOWN, KEY, LEFT, NOP, RGB_SCRIPT, RIGHT, UP, rollout, true_names
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,14 +19,8 @@ from rbil_jax.envs import sapientino as S
 
 VARIANTS = ("sapientino-omni", "sapientino-diff")
 
-# omni actions
-LEFT, UP, RIGHT, DOWN, BEEP, NOP = range(6)
-# diff actions
+# diff actions (the omni actions and RGB_SCRIPT come from grid_helpers)
 TL, FW, TR, BW = 0, 1, 2, 3
-
-# LEFT LEFT DOWN BEEP -> red at (1, 3); DOWN RIGHT RIGHT RIGHT BEEP -> green at (4, 4);
-# RIGHT RIGHT BEEP -> blue at (6, 4)
-RGB_SCRIPT = [LEFT, LEFT, DOWN, BEEP, DOWN, RIGHT, RIGHT, RIGHT, BEEP, RIGHT, RIGHT, BEEP]
 
 
 # ------------------------------------------------------------------------------ smoke test
