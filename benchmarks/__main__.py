@@ -56,6 +56,7 @@ BENCHMARKS = [
     "ppo_throughput",
     "shaping",
     "presets",
+    "ball_ceiling",
     "pipeline",
     "continuous",
     "scaling",

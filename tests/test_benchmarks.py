@@ -46,6 +46,7 @@ OWN_KEYS = {
     "scaling": {"env_scaling", "ppo_num_envs", "ppo_seeds", "sizes", "plot"},
     "shaping": {"runs"},
     "presets": {"presets", "ablation"},
+    "ball_ceiling": {"starts", "n_starts", "n_solvable", "ceiling"},
     "pipeline": {"games", "runs", "goals"},
     "continuous": {"rows", "goals"},
 }
@@ -261,3 +262,60 @@ def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
     assert [(r["game"], r["v"]) for r in got] == [
         ("sapientino", 1), ("breakout", 2), ("minecraft", 2)]
     assert merge_entries([], new) == new and merge_entries(old, []) == old
+
+
+def test_ball_ceiling_search_matches_a_plain_bfs():
+    """The batched search of benchmarks/ball_ceiling.py (padding, np.unique dedup, parent
+    walk) against a plain one-state-at-a-time BFS with a dict of visited states, on the smoke
+    geometry: the same solvable starts and the same shortest lengths, and every path replays
+    accepting (a start whose path does not would make the search unsound)."""
+    from collections import deque
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from benchmarks import ball_ceiling as bc
+    from rbil_jax.automata.dfa import is_sink
+    from rbil_jax.envs.base import make
+    from rbil_jax.envs.breakout import left_to_right_task
+
+    env, params = make("breakout-ball", **bc.SMOKE_GEOMETRY)
+    dfa = left_to_right_task(env.cols).dfa()
+    delta, acc, sink = np.asarray(dfa.transitions), np.asarray(dfa.accepting), is_sink(dfa)
+    one = jax.jit(lambda s, a: env.step_env(jax.random.key(0), s, a, params))
+    batched = jax.jit(jax.vmap(lambda s, a: one(s, a)[1:4:2]))
+    _, s0 = env.reset_env(jax.random.key(0), params)
+
+    def plain(start):
+        def key(s, q):
+            return (*(int(v) for v in (s.paddle, s.ball_x, s.ball_y, s.ball_dx, s.ball_dy)),
+                    tuple(np.asarray(s.bricks).reshape(-1).tolist()), q)
+
+        depth = {key(start, int(dfa.initial)): 0}
+        todo = deque([(start, int(dfa.initial), 0)])
+        while todo:
+            s, q, d = todo.popleft()
+            if d == int(params.max_steps_in_episode):
+                continue
+            for a in range(3):
+                _, s2, _, term, _ = one(s, a)
+                q2 = int(delta[q, int(np.asarray(s2.events) @ (1 << np.arange(env.cols)))])
+                if acc[q2]:
+                    return d + 1
+                k = key(s2, q2)
+                if bool(term) or sink[q2] or k in depth:
+                    continue
+                depth[k] = d + 1
+                todo.append((s2, q2, d + 1))
+        return None
+
+    found = []
+    for x, dx in bc.starts(env, params):
+        start = s0.replace(ball_x=jnp.int32(x), ball_dx=jnp.int32(dx))
+        path = bc.shortest_accepting_path(env, params, dfa, start, batched)
+        assert (None if path is None else len(path)) == plain(start), (x, dx)
+        if path is not None:
+            assert bc.replay_accepts(env, params, dfa, start, path)
+            found.append(len(path))
+    assert found and len(found) < len(bc.starts(env, params))  # both kinds of start occur
