@@ -76,6 +76,13 @@ class Game:
         m = maps.get(task, "default")
         return {} if m == "default" else {"map": m}
 
+    def task_learner_ppo(self, task: str) -> dict[str, Any]:
+        """``PPOConfig`` overrides the learner of ``task`` needs on top of the variant-B preset
+        (the module's ``TASK_LEARNER_PPO``, e.g. a longer budget for a longer task); ``{}``
+        for most tasks."""
+        table = getattr(importlib.import_module(self.module), "TASK_LEARNER_PPO", {})
+        return dict(table.get(task, {}))
+
 
 GAMES: dict[str, Game] = {
     g.name: g
@@ -140,7 +147,8 @@ class ImitationConfig:
         still the true DFA's) or ``"accept_or_fail"`` (also at the first failure).
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
-      expert_ppo, learner_ppo: ``PPOConfig`` field overrides on the env's preset.
+      expert_ppo, learner_ppo: ``PPOConfig`` field overrides on the env's preset
+        (``learner_ppo`` also over the task's own, :func:`learner_overrides`).
       env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``), on top of
         what the task needs (:attr:`env_kwargs`: Minecraft's craft tasks get ``map="craft"``).
       quick: tiny budgets (for tests, notebooks and smoke runs).
@@ -543,8 +551,16 @@ def train_learner(cfg: ImitationConfig, learned: DFA, key, checkpoint=None, prog
     """
     game = GAMES[cfg.game]
     return train_with_bolt(
-        cfg, game.learner_env, cfg.learner_ppo, learned, key, checkpoint, progress, "learner"
+        cfg, game.learner_env, learner_overrides(cfg), learned, key, checkpoint, progress,
+        "learner",
     )
+
+
+def learner_overrides(cfg: ImitationConfig) -> dict[str, Any]:
+    """The learner's ``PPOConfig`` overrides: the task's own (:meth:`Game.task_learner_ppo`;
+    not with ``cfg.quick``, whose tiny budget wins), then ``cfg.learner_ppo`` over them."""
+    task = {} if cfg.quick else GAMES[cfg.game].task_learner_ppo(cfg.task_name)
+    return {**task, **cfg.learner_ppo}
 
 
 def train_continuous_learner(cfg: ImitationConfig, learned: DFA, progress=None):

@@ -249,6 +249,26 @@ def test_trace_stop_validation():
         im.ImitationConfig(trace_stop="never")
 
 
+def test_a_task_sets_its_learner_budget():
+    """A task's own learner overrides (``TASK_LEARNER_PPO``) reach the learner's PPOConfig
+    (get_gold: 6M steps over the preset's 3M), the quick budget wins over them, and the user's
+    ``learner_ppo`` wins over both; other tasks keep the preset."""
+    from rbil_jax.imitation import ImitationConfig, learner_overrides, ppo_config
+    from rbil_jax.ppo import PRESETS
+
+    preset = PRESETS["minecraft-diff"].total_timesteps
+
+    def steps(**kw):
+        cfg = ImitationConfig(game="minecraft", **kw)
+        return ppo_config("minecraft-diff", learner_overrides(cfg), cfg.quick).total_timesteps
+
+    assert steps(task="get_gold") == 6_000_000 > preset
+    assert steps(task="make_bridge") == steps() == preset
+    assert steps(task="get_gold", quick=True) == steps(quick=True) < preset
+    assert steps(task="get_gold", learner_ppo={"total_timesteps": 123_456}) == 123_456
+    assert learner_overrides(ImitationConfig(game="sapientino")) == {}
+
+
 def test_a_craft_task_runs_on_the_craft_map():
     """Minecraft's craft tasks are over the craft map's items (gold, gem): ``--task get_gem``
     builds both variants on that map (``ImitationConfig.env_kwargs``); user overrides win."""
