@@ -126,7 +126,7 @@ def starts(env, params) -> list[tuple[int, int]]:
 
 
 def run(quick: bool, smoke: bool = False) -> dict:
-    del quick  # one size: the game as the preset plays it
+    """``quick`` runs the same search (one size: the game as the preset plays it)."""
     import jax
     import jax.numpy as jnp
 
@@ -161,7 +161,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
               f" ({rows[-1]['search_s']:.1f} s)", flush=True)
     solvable = sum(r["solvable"] for r in rows)
     return {
-        "smoke": smoke, "geometry": {f: getattr(env, f) for f in
+        "quick": quick, "smoke": smoke, "geometry": {f: getattr(env, f) for f in
                                      ("rows", "cols", "brick_width", "paddle_width", "gap")},
         "horizon": int(params.max_steps_in_episode), "task": "left_to_right",
         "starts": rows, "n_starts": len(rows), "n_solvable": solvable,
