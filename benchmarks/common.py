@@ -233,6 +233,16 @@ def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, An
     print(markdown(result))
 
 
+def word(w: Any) -> str:
+    """A trace for a table: ``[["a", "b"], [], ["c"]]`` -> ``"a&b; ∅; c"`` (each step's true
+    fluents joined by ``&``; ``∅`` an empty step); ``[]`` -> ``"ε (the empty trace)"``;
+    ``None`` (no counterexample) -> ``"none (equivalent)"``."""
+    if w is None:
+        return "none (equivalent)"
+    parts = ["&".join(x) if isinstance(x, list | tuple) else str(x) for x in w]
+    return "; ".join(p or "∅" for p in parts) or "ε (the empty trace)"
+
+
 def md_table(header: list[str], rows: list[list[Any]]) -> str:
     """A GitHub markdown table."""
     def fmt(x: Any) -> str:

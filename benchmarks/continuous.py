@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import md_table, quick_smoke_main, results_dir
+from benchmarks.common import md_table, quick_smoke_main, results_dir, word
 
 NAME = "continuous"
 GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
@@ -129,20 +129,14 @@ def markdown(result: dict) -> str:
         f"whole run {pipe['wall_s']:.0f} s; success by the learned DFA "
         f"{pipe['success_learned_dfa']:.3f}; the learned DFA's shortest word that the true "
         "DFA judges otherwise, over the symbols the games produce: "
-        f"{_word(pipe.get('dfa_counterexample_on_seen_symbols'))}. "
+        f"{word(pipe.get('dfa_counterexample_on_seen_symbols'))}. "
         f"GIFs of one deterministic episode: true bolt seed 0 `benchmarks/results/"
-        f"{first.get('gif')}` (its fluents: {_word(first.get('deterministic_episode'))}), "
+        f"{first.get('gif')}` (its fluents: {word(first.get('deterministic_episode'))}), "
         f"pipeline `benchmarks/results/{pipe['gif']}` (its fluents: "
-        f"{_word(pipe.get('deterministic_episode'))}). "
+        f"{word(pipe.get('deterministic_episode'))}). "
         f"Goal (>= {GOAL}): **{'met' if pipe['success_sampled'] >= GOAL else 'not met'}**.",
     ])
 
-
-def _word(w) -> str:
-    if w is None:
-        return "none (equivalent)"
-    parts = ["&".join(x) if isinstance(x, list | tuple) else str(x) for x in w]
-    return "; ".join(p or "∅" for p in parts) or "ε"
 
 
 def main() -> None:

@@ -32,7 +32,14 @@ import sys
 import time
 from typing import Any
 
-from benchmarks.common import md_table, pretty_command, result_stem, results_dir, write_result
+from benchmarks.common import (
+    md_table,
+    pretty_command,
+    result_stem,
+    results_dir,
+    word,
+    write_result,
+)
 
 NAME = "pipeline"
 CONFIGS = [  # (label, algorithm, oracle, prefixes)
@@ -235,8 +242,7 @@ def markdown(result: dict) -> str:
             rows.append([
                 c["config"], c["states"], "yes" if c["equivalent"] else "no",
                 {True: "yes", False: "no", None: "-"}[c.get("equivalent_until_accept")],
-                "-" if c["equivalent"] else (" ; ".join("&".join(s) or "∅" for s in cex)
-                                             or "ε (the empty trace)"),
+                "-" if c["equivalent"] else word(cex),
                 "-" if c["heldout_accuracy"] is None else f"{c['heldout_accuracy']:.3f}",
                 f"{c['success_true_dfa']:.3f}", f"{c['success_learned_dfa']:.3f}",
                 f"{c['learn_s']:.2f}", f"{c['train_s']:.0f}",

@@ -319,3 +319,12 @@ def test_ball_ceiling_search_matches_a_plain_bfs():
             assert bc.replay_accepts(env, params, dfa, start, path)
             found.append(len(path))
     assert found and len(found) < len(bc.starts(env, params))  # both kinds of start occur
+
+
+def test_word_formats_a_trace_for_the_tables():
+    """One format for traces in every benchmark table (pipeline counterexamples, the
+    continuous learner's episodes)."""
+    assert common.word([["red"], [], ["green", "blue"]]) == "red; ∅; green&blue"
+    assert common.word([]) == "ε (the empty trace)"
+    assert common.word(None) == "none (equivalent)"
+    assert common.word(["red", "green"]) == "red; green"  # steps as plain names
