@@ -57,11 +57,11 @@ def shortest_accepting_path(env, params, dfa, start, step) -> list[int] | None:
     import jax.numpy as jnp
 
     from rbil_jax.automata.dfa import is_sink
+    from rbil_jax.bolt import fluent_bits
 
     delta = np.asarray(dfa.transitions)
     accepting = np.asarray(dfa.accepting, bool)
     sink = is_sink(dfa)
-    bits = 1 << np.arange(env.cols)
     n_act = int(env.action_space(params).n)
     front = jax.tree.map(lambda a: jnp.asarray(a)[None], start)
     qs = np.array([int(dfa.initial)])
@@ -78,7 +78,7 @@ def shortest_accepting_path(env, params, dfa, start, step) -> list[int] | None:
         nxt, term = step(states, jnp.asarray(np.resize(actions, len(pad))))
         nxt = _take(nxt, slice(0, m))
         term = term[:m]
-        sym = (np.asarray(nxt.events).astype(np.int64) * bits).sum(1)
+        sym = np.asarray(fluent_bits(env.fluents(nxt)))
         nq = delta[np.repeat(qs, n_act), sym]
         hit = np.flatnonzero(accepting[nq])
         if hit.size:  # a child accepts: walk the parents back
@@ -108,19 +108,20 @@ def replay_accepts(env, params, dfa, start, path: list[int]) -> bool:
     without the ball being lost before."""
     import jax
 
+    from rbil_jax.bolt import fluent_bits
+
     q = int(dfa.initial)
     delta = np.asarray(dfa.transitions)
-    bits = 1 << np.arange(env.cols)
     s = start
     for t, a in enumerate(path):
         _, s, _, term, _ = env.step_env(jax.random.key(0), s, a, params)
-        q = int(delta[q, int((np.asarray(s.events).astype(np.int64) * bits).sum())])
+        q = int(delta[q, int(fluent_bits(env.fluents(s)))])
         if bool(term) and t < len(path) - 1:
             return False
     return bool(np.asarray(dfa.accepting)[q])
 
 
-def starts(env, params) -> list[tuple[int, int]]:
+def starts(env) -> list[tuple[int, int]]:
     """Every ``(ball_x, ball_dx)`` that ``reset`` can draw (module docstring)."""
     return [(x, dx) for x in range(env.width) for dx in (-1, 1)]
 
@@ -147,7 +148,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
     _, s0 = env.reset_env(jax.random.key(0), params)
     rows = []
     t0 = time.perf_counter()
-    for x, dx in starts(env, params):
+    for x, dx in starts(env):
         start = s0.replace(ball_x=jnp.int32(x), ball_dx=jnp.int32(dx))
         t1 = time.perf_counter()
         path = shortest_accepting_path(env, params, dfa, start, step)

@@ -138,7 +138,6 @@ def markdown(result: dict) -> str:
     ])
 
 
-
 def main() -> None:
     quick_smoke_main(NAME, __doc__, run, markdown)
 

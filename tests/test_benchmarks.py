@@ -311,14 +311,14 @@ def test_ball_ceiling_search_matches_a_plain_bfs():
         return None
 
     found = []
-    for x, dx in bc.starts(env, params):
+    for x, dx in bc.starts(env):
         start = s0.replace(ball_x=jnp.int32(x), ball_dx=jnp.int32(dx))
         path = bc.shortest_accepting_path(env, params, dfa, start, batched)
         assert (None if path is None else len(path)) == plain(start), (x, dx)
         if path is not None:
             assert bc.replay_accepts(env, params, dfa, start, path)
             found.append(len(path))
-    assert found and len(found) < len(bc.starts(env, params))  # both kinds of start occur
+    assert found and len(found) < len(bc.starts(env))  # both kinds of start occur
 
 
 def test_word_formats_a_trace_for_the_tables():
