@@ -72,6 +72,17 @@ class PPOConfig:
       state (Icarte et al. 2018). With one shared output layer, what a stage teaches (never USE
       on the way to the iron) overwrites the next stage's behaviour (USE at the factory).
 
+    ``polish_share`` (0, off, by default): the run's last ``polish_share`` of its updates
+    (:attr:`polish_updates`: rounded, at least 1, at most all but the first) are a polishing
+    phase with the learning rate
+    restarted at ``polish_lr`` (annealed to 0 over the phase under ``anneal_lr``) and
+    ``ent_coef`` and ``uniform_coef`` scaled by ``polish_reg_scale``, Adam's moments
+    restarted from zero (carried over, they collapsed a breakout-ball run): the main phase explores
+    with the regularisation a task needs, the polish makes the policy it found precise (a
+    sampled policy whose every step keeps a floor of ``~uniform_coef / A`` on wrong actions
+    loses a long episode that needs many exact steps). Measured on breakout-ball
+    (``benchmarks/presets.py``): the numbers are in ``benchmarks/RESULTS.md``.
+
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
     policy that needed them to explore ends near-deterministic where a task asks for precision.
@@ -99,6 +110,9 @@ class PPOConfig:
     uniform_coef: float = 0.0
     dfa_heads: bool = False
     anneal_reg: bool = False
+    polish_share: float = 0.0
+    polish_lr: float = 3e-4
+    polish_reg_scale: float = 0.1
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -134,6 +148,12 @@ class PPOConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0, got {v}")
+        if not (np.isfinite(self.polish_share) and 0.0 <= self.polish_share < 1.0):
+            raise ValueError(f"polish_share must be in [0, 1), got {self.polish_share}")
+        if not (np.isfinite(self.polish_lr) and self.polish_lr > 0):
+            raise ValueError(f"polish_lr must be a positive finite number, got {self.polish_lr}")
+        if not (np.isfinite(self.polish_reg_scale) and self.polish_reg_scale >= 0):
+            raise ValueError(f"polish_reg_scale must be >= 0, got {self.polish_reg_scale}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}"
@@ -150,6 +170,16 @@ class PPOConfig:
     @property
     def num_updates(self) -> int:
         return self.total_timesteps // self.batch_size
+
+    @property
+    def polish_updates(self) -> int:
+        """Updates of the polishing phase, the run's last ones: ``polish_share`` of
+        :attr:`num_updates`, rounded, at least 1 and at most ``num_updates - 1`` (0 without a
+        share, or in a run of one update)."""
+        if not self.polish_share:
+            return 0
+        n = self.num_updates
+        return min(n - 1, max(1, round(self.polish_share * n)))
 
     def replace(self, **changes: Any) -> PPOConfig:
         return dataclasses.replace(self, **changes)
@@ -425,6 +455,32 @@ def _env_sharding(num_envs: int, devices: Sequence[Any] | None):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("envs"))
 
 
+def _restart_adam(opt_state: Any, restart: jax.Array) -> Any:
+    """``opt_state`` with every ``optax.ScaleByAdamState`` zeroed (count, moments) where
+    ``restart`` (``bool[]``) is true; other states (the schedule's count) are kept."""
+
+    def one(node):
+        if not isinstance(node, optax.ScaleByAdamState):
+            return node
+        return jax.tree.map(lambda x: jnp.where(restart, jnp.zeros_like(x), x), node)
+
+    return jax.tree.map(one, opt_state, is_leaf=lambda n: isinstance(n, optax.ScaleByAdamState))
+
+
+def _lr_schedule(config: PPOConfig, polish_start: int, total: int) -> Any:
+    """The learning rate by gradient step: ``lr`` (linearly to 0 at ``polish_start`` under
+    ``anneal_lr``), then, in a polishing phase, ``polish_lr`` (linearly to 0 at ``total``)."""
+    if config.anneal_lr:
+        main = optax.linear_schedule(config.lr, 0.0, polish_start)
+        polish = optax.linear_schedule(config.polish_lr, 0.0, total - polish_start)
+    else:
+        main, polish = optax.constant_schedule(config.lr), optax.constant_schedule(
+            config.polish_lr)
+    if not config.polish_updates:
+        return main if config.anneal_lr else config.lr
+    return optax.join_schedules([main, polish], [polish_start])
+
+
 def make_train(
     config: PPOConfig,
     env: Any,
@@ -469,12 +525,11 @@ def make_train(
             return tree
         return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
-    if config.anneal_lr:
-        lr = optax.linear_schedule(
-            config.lr, 0.0, n_updates_total * config.update_epochs * config.num_minibatches
-        )
-    else:
-        lr = config.lr
+    grads_per_update = config.update_epochs * config.num_minibatches
+    total_grad_steps = n_updates_total * grads_per_update
+    # the polishing phase starts at this gradient step (the run's end without one)
+    polish_start = (n_updates_total - config.polish_updates) * grads_per_update
+    lr = _lr_schedule(config, polish_start, total_grad_steps)
     tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
     v_reset = jax.vmap(env.reset, in_axes=(0, None))
@@ -562,13 +617,16 @@ def make_train(
         )
         return adv, adv + traj["value"]
 
-    total_grad_steps = n_updates_total * config.update_epochs * config.num_minibatches
-
     def reg_scale(step):
-        """1 at the start, linearly to 0 at the last gradient step with ``anneal_reg``."""
-        if not config.anneal_reg:
-            return 1.0
-        return 1.0 - jnp.minimum(step, total_grad_steps) / total_grad_steps
+        """The factor on ``ent_coef`` and ``uniform_coef`` at gradient ``step``: 1, or
+        linearly to 0 at the last step with ``anneal_reg``; times ``polish_reg_scale`` in the
+        polishing phase."""
+        scale = 1.0
+        if config.anneal_reg:
+            scale = 1.0 - jnp.minimum(step, total_grad_steps) / total_grad_steps
+        if config.polish_updates:
+            scale = scale * jnp.where(step >= polish_start, config.polish_reg_scale, 1.0)
+        return scale
 
     def loss_fn(net_params, mb, scale):
         logits, value = network.apply(net_params, mb["obs"])
@@ -613,6 +671,14 @@ def make_train(
         return (ts, key, batch), aux
 
     def update_step(runner: RunnerState, _):
+        if config.polish_updates:
+            # the polishing phase starts with fresh Adam moments (its learning-rate schedule
+            # keeps counting): on breakout-ball, the moments carried over from the main phase
+            # collapsed the policy where a fresh optimiser polished it
+            first = runner.update == n_updates_total - config.polish_updates
+            ts0 = runner.train_state
+            runner = runner.replace(train_state=ts0.replace(
+                opt_state=_restart_adam(ts0.opt_state, first)))
         key, k_act, k_step, k_upd = jax.random.split(runner.key, 4)
         keys = jax.random.split(k_step, n_steps * n_env)  # one env-step key per step and env
         noise = (

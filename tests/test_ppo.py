@@ -69,6 +69,10 @@ def toy_result(toy_train):
         (dict(clip_eps=0.0), "clip_eps"),
         (dict(ent_coef=-0.1), "ent_coef"),
         (dict(uniform_coef=-0.1), "uniform_coef"),
+        (dict(polish_share=-0.1), "polish_share"),
+        (dict(polish_share=1.0), "polish_share"),
+        (dict(polish_share=0.2, polish_lr=0.0), "polish_lr"),
+        (dict(polish_share=0.2, polish_reg_scale=-1.0), "polish_reg_scale"),
     ],
 )
 def test_config_validation(changes, match):
@@ -125,6 +129,63 @@ def test_anneal_reg_decays_the_entropy_bonus_and_uniform_term():
     decayed = jax.jit(make_train(strong.replace(anneal_reg=True), env))(KEY0).metrics["entropy"]
     np.testing.assert_allclose(kept[0], decayed[0], rtol=1e-2)
     assert float(decayed[-1]) < float(kept[-1]) - 0.2, (kept[-1], decayed[-1])
+
+
+def test_polish_schedule_restarts_the_learning_rate():
+    """The learning rate anneals to 0 at the polishing phase's first gradient step, then
+    restarts at ``polish_lr`` and anneals to 0 at the run's end; without a phase it is the
+    plain linear schedule."""
+    from rbil_jax.ppo import _lr_schedule
+
+    c = PPOConfig(num_envs=4, num_steps=4, total_timesteps=160, update_epochs=1,
+                  num_minibatches=1, lr=1e-3, polish_share=0.3, polish_lr=4e-4)
+    assert (c.num_updates, c.polish_updates) == (10, 3)
+    # at least one update, never the whole run; none in a run of one update
+    assert c.replace(polish_share=0.01).polish_updates == 1
+    assert c.replace(polish_share=0.99).polish_updates == 9
+    assert c.replace(total_timesteps=16).polish_updates == 0
+    f = _lr_schedule(c, 7, 10)
+    got = [float(f(i)) for i in range(11)]
+    np.testing.assert_allclose(got[:7], [1e-3 * (1 - i / 7) for i in range(7)], rtol=1e-5)
+    np.testing.assert_allclose(got[7:], [4e-4, 4e-4 * 2 / 3, 4e-4 / 3, 0.0], atol=1e-9)
+    plain = _lr_schedule(c.replace(polish_share=0.0), 10, 10)
+    np.testing.assert_allclose(float(plain(5)), 0.5e-3, rtol=1e-5)
+    fixed = _lr_schedule(c.replace(anneal_lr=False), 7, 10)
+    assert (float(fixed(6)), float(fixed(7))) == pytest.approx((1e-3, 4e-4))
+
+
+def test_restart_adam_zeroes_the_moments_only_where_asked():
+    import optax
+
+    from rbil_jax.ppo import _restart_adam
+
+    tx = optax.chain(optax.clip_by_global_norm(0.5),
+                     optax.adam(optax.linear_schedule(1e-3, 0.0, 100), eps=1e-5))
+    p = {"w": jnp.ones(3)}
+    st = tx.init(p)
+    for _ in range(3):
+        _, st = tx.update({"w": jnp.ones(3)}, st, p)
+    kept = _restart_adam(st, jnp.bool_(False))
+    fresh = _restart_adam(st, jnp.bool_(True))
+    for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(st), strict=True):
+        np.testing.assert_array_equal(a, b)
+    adam, sched = fresh[1]
+    assert int(adam.count) == 0 and float(jnp.abs(adam.mu["w"]).sum()) == 0.0
+    assert float(jnp.abs(adam.nu["w"]).sum()) == 0.0
+    assert int(sched.count) == 3  # the learning-rate schedule keeps counting
+
+
+def test_polish_phase_sharpens_the_policy():
+    """With a strong entropy bonus and uniform term, a polishing phase with
+    ``polish_reg_scale=0`` ends with a lower entropy than the same run without it; until the
+    phase starts the regularisation is the same (both runs' first update matches)."""
+    env = toy_env()
+    strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3, anneal_lr=False)
+    kept = jax.jit(make_train(strong, env))(KEY0).metrics["entropy"]
+    polish = strong.replace(polish_share=0.5, polish_reg_scale=0.0, polish_lr=strong.lr)
+    polished = jax.jit(make_train(polish, env))(KEY0).metrics["entropy"]
+    np.testing.assert_allclose(kept[:15], polished[:15], rtol=1e-5)
+    assert float(polished[-1]) < float(kept[-1]) - 0.2, (kept[-1], polished[-1])
 
 
 def test_dfa_heads_select_the_head_of_the_dfa_state():
