@@ -57,6 +57,7 @@ BENCHMARKS = [
     "shaping",
     "presets",
     "ball_ceiling",
+    "ball_seeds",
     "pipeline",
     "continuous",
     "scaling",

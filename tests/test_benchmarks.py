@@ -47,6 +47,7 @@ OWN_KEYS = {
     "shaping": {"runs"},
     "presets": {"presets", "ablation"},
     "ball_ceiling": {"starts", "n_starts", "n_solvable", "ceiling"},
+    "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
     "continuous": {"rows", "goals"},
 }
