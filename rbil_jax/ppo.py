@@ -80,8 +80,8 @@ class PPOConfig:
     restarted from zero (carried over, they collapsed a breakout-ball run): the main phase explores
     with the regularisation a task needs, the polish makes the policy it found precise (a
     sampled policy whose every step keeps a floor of ``~uniform_coef / A`` on wrong actions
-    loses a long episode that needs many exact steps). Measured on breakout-ball
-    (``benchmarks/presets.py``): the numbers are in ``benchmarks/RESULTS.md``.
+    loses a long episode that needs many exact steps). Measured on breakout-ball over 4 seeds
+    (``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
 
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
@@ -213,10 +213,12 @@ PRESETS: dict[str, PPOConfig] = {
         hidden_sizes=(128, 128),
     ),
     # aiming needs a near-deterministic policy at the catch: a smaller uniform term and
-    # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success)
+    # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success),
+    # and 10M steps then 3M of polishing (benchmarks/ball_seeds.py, 4 seeds: median success
+    # 0.694, range 0.655-0.756, vs 0.579, 0.338-0.834 for the 10M alone)
     "breakout-ball": PPOConfig(
-        num_envs=128, num_steps=64, total_timesteps=10_000_000, lr=1e-3, ent_coef=0.003,
-        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01,
+        num_envs=128, num_steps=64, total_timesteps=13_000_000, lr=1e-3, ent_coef=0.003,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=3 / 13,
     ),
 }
 
