@@ -74,14 +74,14 @@ class PPOConfig:
 
     ``polish_share`` (0, off, by default): the run's last ``polish_share`` of its updates
     (:attr:`polish_updates`: rounded, at least 1, at most all but the first) are a polishing
-    phase with the learning rate
-    restarted at ``polish_lr`` (annealed to 0 over the phase under ``anneal_lr``) and
-    ``ent_coef`` and ``uniform_coef`` scaled by ``polish_reg_scale``, Adam's moments
-    restarted from zero (carried over, they collapsed a breakout-ball run): the main phase explores
-    with the regularisation a task needs, the polish makes the policy it found precise (a
-    sampled policy whose every step keeps a floor of ``~uniform_coef / A`` on wrong actions
-    loses a long episode that needs many exact steps). Measured on breakout-ball over 4 seeds
-    (``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
+    phase: the learning rate restarts at ``polish_lr`` (annealed to 0 over the phase under
+    ``anneal_lr``), ``ent_coef`` and ``uniform_coef`` are scaled by ``polish_reg_scale`` and
+    Adam's moments restart from zero (as the fine-tune of a saved policy that first measured
+    the gain). The main phase explores with the regularisation a task needs; the polish makes
+    the policy it found precise (a sampled policy whose every step keeps a floor of
+    ``~uniform_coef / A`` on wrong actions loses a long episode that needs many exact steps).
+    Measured on breakout-ball over 4 seeds (``benchmarks/ball_seeds.py``, figures in
+    ``benchmarks/RESULTS.md``).
 
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
@@ -674,9 +674,8 @@ def make_train(
 
     def update_step(runner: RunnerState, _):
         if config.polish_updates:
-            # the polishing phase starts with fresh Adam moments (its learning-rate schedule
-            # keeps counting): on breakout-ball, the moments carried over from the main phase
-            # collapsed the policy where a fresh optimiser polished it
+            # the polishing phase starts with fresh Adam moments, as a fine-tune from saved
+            # params would (its learning-rate schedule keeps counting)
             first = runner.update == n_updates_total - config.polish_updates
             ts0 = runner.train_state
             runner = runner.replace(train_state=ts0.replace(
