@@ -472,15 +472,17 @@ def _restart_adam(opt_state: Any, restart: jax.Array) -> Any:
 def _lr_schedule(config: PPOConfig, polish_start: int, total: int) -> Any:
     """The learning rate by gradient step: ``lr`` (linearly to 0 at ``polish_start`` under
     ``anneal_lr``), then, in a polishing phase, ``polish_lr`` (linearly to 0 at ``total``)."""
-    if config.anneal_lr:
-        main = optax.linear_schedule(config.lr, 0.0, polish_start)
-        polish = optax.linear_schedule(config.polish_lr, 0.0, total - polish_start)
-    else:
-        main, polish = optax.constant_schedule(config.lr), optax.constant_schedule(
-            config.polish_lr)
+    def phase(lr: float, steps: int):
+        if config.anneal_lr:
+            return optax.linear_schedule(lr, 0.0, steps)
+        return optax.constant_schedule(lr)
+
     if not config.polish_updates:
-        return main if config.anneal_lr else config.lr
-    return optax.join_schedules([main, polish], [polish_start])
+        return phase(config.lr, total) if config.anneal_lr else config.lr
+    return optax.join_schedules(
+        [phase(config.lr, polish_start), phase(config.polish_lr, total - polish_start)],
+        [polish_start],
+    )
 
 
 def make_train(
@@ -529,8 +531,9 @@ def make_train(
 
     grads_per_update = config.update_epochs * config.num_minibatches
     total_grad_steps = n_updates_total * grads_per_update
-    # the polishing phase starts at this gradient step (the run's end without one)
-    polish_start = (n_updates_total - config.polish_updates) * grads_per_update
+    # the polishing phase starts at this update and gradient step (the run's end without one)
+    polish_update = n_updates_total - config.polish_updates
+    polish_start = polish_update * grads_per_update
     lr = _lr_schedule(config, polish_start, total_grad_steps)
     tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(lr, eps=1e-5))
 
@@ -676,7 +679,7 @@ def make_train(
         if config.polish_updates:
             # the polishing phase starts with fresh Adam moments, as a fine-tune from saved
             # params would (its learning-rate schedule keeps counting)
-            first = runner.update == n_updates_total - config.polish_updates
+            first = runner.update == polish_update
             ts0 = runner.train_state
             runner = runner.replace(train_state=ts0.replace(
                 opt_state=_restart_adam(ts0.opt_state, first)))
