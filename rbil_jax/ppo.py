@@ -80,6 +80,20 @@ class PPOConfig:
     the gain). The main phase explores with the regularisation a task needs; the polish makes
     the policy it found precise (a sampled policy whose every step keeps a floor of
     ``~uniform_coef / A`` on wrong actions loses a long episode that needs many exact steps).
+
+    ``novelty_coef`` (0, off, by default): a count-based exploration bonus (Tang et al. 2017,
+    "#Exploration"). Each observation is hashed by :func:`simhash` into one of
+    ``2**novelty_bits`` buckets (behind a bolt the observation ends with the DFA state's
+    one-hot, so the counts are over (env features, DFA state)); every step that does not end
+    an episode adds ``novelty_coef / sqrt(n)`` to the training reward, ``n`` the visits of the
+    new observation's bucket so far in the run (counted in :class:`RunnerState`). It is scaled
+    as ``ent_coef`` is (``anneal_reg``, ``polish_reg_scale``) and is not part of the logged
+    ``episode_return``; ``metrics["novelty_bonus"]`` is its mean per step. It pays for reaching
+    states a policy rarely sees. On breakout-ball, PPO without it learns the starts whose
+    plans take 77 steps and rarely those that take 98-107 (trained on those six starts alone,
+    it succeeded in about 1 training episode in 1000); with it, the preset solves all 17
+    solvable starts on some seeds (``benchmarks/ball_seeds.py``, figures in
+    ``benchmarks/RESULTS.md``).
     Measured on breakout-ball over 4 seeds (``benchmarks/ball_seeds.py``, figures in
     ``benchmarks/RESULTS.md``).
 
@@ -113,6 +127,8 @@ class PPOConfig:
     polish_share: float = 0.0
     polish_lr: float = 3e-4
     polish_reg_scale: float = 0.1
+    novelty_coef: float = 0.0
+    novelty_bits: int = 20
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -154,6 +170,12 @@ class PPOConfig:
             raise ValueError(f"polish_lr must be a positive finite number, got {self.polish_lr}")
         if not (np.isfinite(self.polish_reg_scale) and self.polish_reg_scale >= 0):
             raise ValueError(f"polish_reg_scale must be >= 0, got {self.polish_reg_scale}")
+        if not (np.isfinite(self.novelty_coef) and self.novelty_coef >= 0):
+            raise ValueError(f"novelty_coef must be >= 0, got {self.novelty_coef}")
+        if not (isinstance(self.novelty_bits, int | np.integer) and 1 <= self.novelty_bits <= 24):
+            raise ValueError(
+                f"novelty_bits must be an integer in [1, 24], got {self.novelty_bits!r}"
+            )
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}"
@@ -213,12 +235,14 @@ PRESETS: dict[str, PPOConfig] = {
         hidden_sizes=(128, 128),
     ),
     # aiming needs a near-deterministic policy at the catch: a smaller uniform term and
-    # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success),
-    # and 10M steps then 3M of polishing (benchmarks/ball_seeds.py, 4 seeds: median success
-    # 0.694, range 0.655-0.756, vs 0.579, 0.338-0.834 for the 10M alone)
+    # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success);
+    # the starts whose plans take 98-107 steps are found only with the novelty bonus; 16M
+    # steps then 4M of polishing (benchmarks/ball_seeds.py compares it over 4 seeds with
+    # the earlier 10M + 3M polish without the bonus)
     "breakout-ball": PPOConfig(
-        num_envs=128, num_steps=64, total_timesteps=13_000_000, lr=1e-3, ent_coef=0.003,
-        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=3 / 13,
+        num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
+        hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
+        novelty_coef=1.0,
     ),
 }
 
@@ -352,7 +376,9 @@ class RunnerState:
     """Everything a training run carries between updates (checkpointable).
 
     ``obs`` float32[N, D]; ``key`` raw uint32[2]; ``ep_return`` float32[N], ``ep_length``
-    int32[N] the running episode statistics; ``update`` int32[] updates done so far.
+    int32[N] the running episode statistics; ``update`` int32[] updates done so far;
+    ``counts`` int32[2**novelty_bits] the visits per SimHash bucket (int32[1], unused, without
+    a novelty bonus).
     """
 
     train_state: TrainState
@@ -362,6 +388,7 @@ class RunnerState:
     ep_return: jax.Array
     ep_length: jax.Array
     update: jax.Array
+    counts: jax.Array
 
 
 @struct.dataclass
@@ -383,7 +410,8 @@ class TrainResult:
 
 METRIC_NAMES = (
     "episode_return", "episode_length", "episodes", "goal_success", "dfa_failure",
-    "actor_loss", "value_loss", "entropy", "approx_kl", "env_steps", "nonfinite",
+    "actor_loss", "value_loss", "entropy", "approx_kl", "env_steps", "novelty_bonus",
+    "nonfinite",
 )
 
 
@@ -443,6 +471,22 @@ def _permutation(key: jax.Array, n: int) -> jax.Array:
         bits = jax.random.bits(k, (n,), jnp.uint32) >> jnp.uint32(b)
         x = jax.lax.sort((bits << jnp.uint32(b)) | x, is_stable=False) & mask
     return x.astype(jnp.int32)
+
+
+def simhash(obs_size: int, bits: int) -> Callable[[jax.Array], jax.Array]:
+    """SimHash (Charikar 2002; for exploration, Tang et al. 2017): ``bucket(obs)`` maps
+    ``float32[N, obs_size]`` to ``int32[N]`` in ``[0, 2**bits)``, bit ``i`` the sign of the
+    observation's projection on the ``i``-th of ``bits`` fixed Gaussian directions (drawn from a
+    fixed key, the same for every run). Observations at a small angle share a bucket; one-hot
+    observations that differ in one block mostly do not."""
+    planes = jax.random.normal(jax.random.PRNGKey(0x5EED), (obs_size, bits), jnp.float32)
+    powers = jnp.left_shift(jnp.uint32(1), jnp.arange(bits, dtype=jnp.uint32))
+
+    def bucket(obs: jax.Array) -> jax.Array:
+        positive = (obs.reshape(obs.shape[0], -1) @ planes > 0).astype(jnp.uint32)
+        return jnp.sum(positive * powers, axis=-1).astype(jnp.int32)
+
+    return bucket
 
 
 def _env_sharding(num_envs: int, devices: Sequence[Any] | None):
@@ -542,6 +586,11 @@ def make_train(
     # CPU runtime inside jax.jit(jax.vmap(train)) on jaxlib 0.10.2, and measured no faster)
     v_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
+    novelty = config.novelty_coef > 0
+    if novelty:
+        obs_size = int(np.prod(jax.eval_shape(env.reset, jax.random.PRNGKey(0), params)[0].shape))
+        bucket_of = simhash(obs_size, config.novelty_bits)
+
     def env_step(keys, env_state, action):
         obs, env_state, reward, term, trunc, info = v_step(keys, env_state, action, params)
         return obs, env_state, reward, jnp.logical_or(term, trunc), info
@@ -562,6 +611,7 @@ def make_train(
             ep_return=jnp.zeros(n_env, jnp.float32),
             ep_length=jnp.zeros(n_env, jnp.int32),
             update=jnp.int32(0),
+            counts=jnp.zeros((1 << config.novelty_bits) if novelty else 1, jnp.int32),
         )
 
     def rollout_step(runner, noise):
@@ -580,6 +630,16 @@ def make_train(
         done = jnp.asarray(done, bool)
         reward = jnp.asarray(reward, jnp.float32)
         logged = jnp.asarray(info.get("unshaped_reward", reward), jnp.float32)
+        counts = runner.counts
+        bonus = jnp.zeros_like(reward)
+        if novelty:
+            # count the new observation's bucket (after an auto-reset: the first observation of
+            # the next episode), then pay coef / sqrt(count) for reaching it, not on a last step
+            bucket = bucket_of(obs)
+            counts = counts.at[bucket].add(1)
+            scale = config.novelty_coef * reg_scale(runner.train_state.step)
+            bonus = jnp.where(done, 0.0, scale * jax.lax.rsqrt(counts[bucket].astype(jnp.float32)))
+            reward = reward + bonus
         ep_ret = runner.ep_return + logged
         ep_len = runner.ep_length + 1
         success = (
@@ -592,6 +652,7 @@ def make_train(
             obs=obs,
             ep_return=jnp.where(done, 0.0, ep_ret),
             ep_length=jnp.where(done, 0, ep_len),
+            counts=counts,
         )
         traj = {
             "obs": obs_in,
@@ -605,6 +666,7 @@ def make_train(
             "ep_len": ep_len,
             "succ": success,
             "fail": failed,
+            "bonus": bonus,
         }
         return runner, traj
 
@@ -729,6 +791,7 @@ def make_train(
             "entropy": ent.mean(),
             "approx_kl": kl.mean(),
             "env_steps": (runner.update + 1) * config.batch_size,
+            "novelty_bonus": traj["bonus"].mean(),
             "nonfinite": jnp.logical_or(jnp.any(nonfinite), jnp.logical_not(params_ok)),
         }
         if callback is not None:

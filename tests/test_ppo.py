@@ -9,6 +9,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,6 +74,10 @@ def toy_result(toy_train):
         (dict(polish_share=1.0), "polish_share"),
         (dict(polish_share=0.2, polish_lr=0.0), "polish_lr"),
         (dict(polish_share=0.2, polish_reg_scale=-1.0), "polish_reg_scale"),
+        (dict(novelty_coef=-1.0), "novelty_coef"),
+        (dict(novelty_coef=float("inf")), "novelty_coef"),
+        (dict(novelty_bits=0), "novelty_bits"),
+        (dict(novelty_bits=25), "novelty_bits"),
     ],
 )
 def test_config_validation(changes, match):
@@ -186,6 +191,60 @@ def test_polish_phase_sharpens_the_policy():
     polished = jax.jit(make_train(polish, env))(KEY0).metrics["entropy"]
     np.testing.assert_allclose(kept[:15], polished[:15], rtol=1e-5)
     assert float(polished[-1]) < float(kept[-1]) - 0.2, (kept[-1], polished[-1])
+
+
+def test_simhash_buckets():
+    """SimHash buckets lie in ``[0, 2**bits)``, are the same for the same observation (a fixed
+    key, with and without jit) and tell one-hot observations apart."""
+    from rbil_jax.ppo import simhash
+
+    bucket = simhash(16, 12)
+    eye = jnp.eye(16, dtype=jnp.float32)
+    b = np.asarray(bucket(eye))
+    chex.assert_type(bucket(eye), jnp.int32)
+    assert b.shape == (16,) and b.min() >= 0 and b.max() < 2**12
+    assert len(set(b.tolist())) == 16
+    np.testing.assert_array_equal(np.asarray(jax.jit(bucket)(eye)), b)
+    np.testing.assert_array_equal(np.asarray(simhash(16, 12)(eye[::-1])), b[::-1])
+
+
+NOVEL = TOY.replace(novelty_bits=12)
+
+
+def test_novelty_bonus_counts_every_step_and_is_not_logged():
+    """With ``novelty_coef`` every env step adds one visit to the run's counts; the bonus
+    (``metrics["novelty_bonus"]``, in ``(0, coef]``) decays as the counts grow; it is paid into
+    the training reward but not the logged return: the first update (before any gradient step,
+    so the same actions) logs the same returns as the run without it, on a bare env (no
+    ``unshaped_reward`` in its info) and through a bolt. Off, the counts are one unused cell
+    and the bonus is 0."""
+    for env in (Corridor(8), toy_env()):
+        on = jax.jit(make_train(NOVEL.replace(novelty_coef=0.5), env))(KEY0)
+        off = jax.jit(make_train(NOVEL, env))(KEY0)
+        counts = np.asarray(on.runner_state.counts)
+        assert counts.shape == (2**12,) and int(counts.sum()) == TOY.num_updates * TOY.batch_size
+        bonus = np.asarray(on.metrics["novelty_bonus"])
+        assert 0.0 < bonus[-1] < bonus[0] <= 0.5
+        np.testing.assert_allclose(on.metrics["episode_return"][0],
+                                   off.metrics["episode_return"][0], rtol=1e-6)
+        assert not np.allclose(on.metrics["actor_loss"][1:], off.metrics["actor_loss"][1:])
+        assert off.runner_state.counts.shape == (1,)
+        assert float(jnp.abs(off.metrics["novelty_bonus"]).max()) == 0.0
+
+
+def test_novelty_bonus_drives_the_policy_to_rarely_seen_states():
+    """On a rewardless 16-cell corridor (every episode starts at the left end), the bonus
+    makes the policy visit the far end: the last quarter of the cells gets at least twice
+    the visits it gets with a negligible coefficient (which keeps the same counts)."""
+    from rbil_jax.ppo import simhash
+
+    env = Corridor(16)
+    far = np.asarray(simhash(16, 12)(jnp.eye(16, dtype=jnp.float32)))[12:]
+    visits = {}
+    for coef in (1e-6, 1.0):
+        out = jax.jit(make_train(NOVEL.replace(novelty_coef=coef), env))(KEY0)
+        visits[coef] = int(np.asarray(out.runner_state.counts)[far].sum())
+    assert visits[1.0] >= 2 * visits[1e-6], visits
 
 
 def test_dfa_heads_select_the_head_of_the_dfa_state():
