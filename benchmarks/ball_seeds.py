@@ -1,4 +1,4 @@
-"""breakout-ball over several seeds: the preset without and with its polishing phase.
+"""breakout-ball over several seeds: the preset, and the earlier preset without the novelty bonus.
 
 One seed says little on breakout-ball: two runs of the same seed whose configs differ only in
 how the learning rate is computed (the same values up to float rounding) part ways within 20
@@ -6,10 +6,13 @@ updates and ended at 0.80 and 0.17 success. This benchmark trains the ``breakout
 with the pipeline's bolt on the TRUE DFA (as ``benchmarks/presets.py``) for each seed, in one
 ``jax.vmap`` over the seeds per configuration (:func:`rbil_jax.ppo.make_train_seeds`), and
 judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's figure, and
-greedy). Two configurations (overrides on ``PRESETS["breakout-ball"]``): 10M steps without a
-polishing phase, and the same 10M followed by 3M of polishing (``polish_share = 3/13``).
+greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
+Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
+3M of polishing without the novelty bonus, and the preset, 16M steps with the novelty bonus
+(``novelty_coef = 1``) and 4M of polishing.
 
-    python -m benchmarks.ball_seeds            # 4 seeds x 2 configurations (about 25 min)
+    python -m benchmarks.ball_seeds            # 4 seeds x 2 configurations (about 30 min)
+    python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
     python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)
 """
@@ -20,14 +23,42 @@ import time
 
 import numpy as np
 
-from benchmarks.common import md_table, quick_smoke_main
+from benchmarks.common import machine_info, md_table, write_result
 
 NAME = "ball_seeds"
 ENV = "breakout-ball"
-CONFIGS = {  # label -> overrides on the preset
-    "10M, no polish": {"total_timesteps": 10_000_000, "polish_share": 0.0},
-    "10M + 3M polish": {"total_timesteps": 13_000_000, "polish_share": 3 / 13},
+CONFIGS = {  # key -> (label, overrides on the preset)
+    "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
+                                       "novelty_coef": 0.0}),
+    "preset": ("16M + 4M polish, novelty bonus (the preset)", {}),
 }
+
+
+def solved_starts(benv, env, params, network, policy) -> list[bool]:
+    """Whether the greedy ``policy`` reaches acceptance from each of the ``2 * W`` starts
+    (ball ``x = u // 2``, ``dx = 2 (u % 2) - 1``), by the bolt's (true) DFA."""
+    import jax
+    import jax.numpy as jnp
+
+    horizon = int(params.max_steps_in_episode)
+
+    def episode(u):
+        _, st = benv.reset_env(jax.random.PRNGKey(0), params)
+        es = st.env_state.replace(ball_x=u // 2, ball_dx=2 * (u % 2) - 1)
+        st = st.replace(env_state=es)
+        obs = benv._obs(env.get_obs(es), st.bolt.q)
+
+        def body(c, k):
+            obs, st, done, acc = c
+            logits, _ = network.apply(policy, obs[None])
+            nobs, nst, _, term, info = benv.step_env(k, st, jnp.argmax(logits[0]), params)
+            acc = acc | (~done & info["goal_reached"][0])
+            return (nobs, nst, done | term | (nst.env_state.time >= horizon), acc), None
+
+        keys = jax.random.split(jax.random.PRNGKey(0), horizon)
+        return jax.lax.scan(body, (obs, st, False, False), keys)[0][3]
+
+    return [bool(x) for x in jax.jit(jax.vmap(episode))(jnp.arange(2 * env.width))]
 
 
 def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
@@ -35,7 +66,7 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
     import jax
 
     import rbil_jax.imitation as im
-    from rbil_jax.ppo import make_train_seeds
+    from rbil_jax.ppo import make_network, make_train_seeds
 
     n = 64 if smoke else 1000
     cfg = im.ImitationConfig(game="breakout", quick=smoke, eval_episodes=n)
@@ -51,57 +82,110 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
     t0 = time.perf_counter()
     out = jax.block_until_ready(make_train_seeds(pcfg, benv, params)(keys))
     wall = time.perf_counter() - t0
+    network = make_network(pcfg, benv.num_actions, benv)
     rows = []
     for i, s in enumerate(seeds):
         policy = jax.tree.map(lambda x, i=i: x[i], out.params)
         ev = im.verdict(cfg, benv, params, pcfg, policy, dfa, jax.random.PRNGKey(s + 1))
         final = np.asarray(out.metrics["goal_success"][i][-5:])
+        solved = solved_starts(benv, env, params, network, policy)
         rows.append({"seed": s, "success_sampled": ev["success_rate"],
                      "success_greedy": ev["success_rate_greedy"],
+                     "starts_solved": int(sum(solved)), "starts": len(solved),
                      "train_success_last5": float(np.nanmean(final))})
         print(f"   {label} seed {s}: sampled {ev['success_rate']:.3f} greedy "
-              f"{ev['success_rate_greedy']:.3f}", flush=True)
+              f"{ev['success_rate_greedy']:.3f}, starts {sum(solved)}/{len(solved)}", flush=True)
     sampled = [r["success_sampled"] for r in rows]
     return {
-        "label": label, "overrides": overrides, "env_steps": pcfg.num_updates * pcfg.batch_size,
+        "label": label, "overrides": overrides, "measured": machine_info()["date"],
+        "env_steps": pcfg.num_updates * pcfg.batch_size,
         "polish_updates": pcfg.polish_updates, "episodes": n, "wall_s": wall, "seeds": rows,
         "median_sampled": float(np.median(sampled)), "min_sampled": float(min(sampled)),
         "max_sampled": float(max(sampled)),
     }
 
 
-def run(quick: bool, smoke: bool = False) -> dict:
+def run(quick: bool, smoke: bool = False, keys: list[str] | None = None,
+        previous: list[dict] | None = None) -> dict:
+    """``keys``: the configurations to run (default all); ``previous``: the stored
+    configurations, kept (by label, with their own ``measured`` date) where not rerun."""
     seeds = [0, 1] if (quick or smoke) else [0, 1, 2, 3]
-    configs = []
-    for label, over in CONFIGS.items():
+    fresh = {}
+    for key in keys or list(CONFIGS):
+        label, over = CONFIGS[key]
         print(f"== {ENV}: {label}, seeds {seeds}", flush=True)
-        configs.append(run_config(label, over, seeds, quick, smoke))
-    return {"quick": quick, "smoke": smoke, "env": ENV, "seeds": seeds, "configs": configs}
+        fresh[label] = run_config(label, over, seeds, quick, smoke)
+    return {"quick": quick, "smoke": smoke, "env": ENV, "seeds": seeds,
+            "configs": merge_configs(fresh, previous or [], seeds)}
+
+
+def merge_configs(fresh: dict[str, dict], previous: list[dict], seeds: list[int]) -> list[dict]:
+    """The rows of :data:`CONFIGS` in its order: the ``fresh`` one (by label) where rerun, else
+    the stored one of ``previous`` measured on the same ``seeds``; configurations with neither
+    (and stored labels no longer in ``CONFIGS``) are left out."""
+    kept = {c["label"]: c for c in previous if c.get("seeds_run", seeds) == seeds}
+    out = []
+    for label, _ in CONFIGS.values():
+        c = fresh.get(label) or kept.get(label)
+        if c is not None:
+            out.append({**c, "seeds_run": seeds})
+    return out
 
 
 def markdown(result: dict) -> str:
     seeds = result["seeds"]
     rows = []
     for c in result["configs"]:
-        per = [f"{r['success_sampled']:.3f} ({r['success_greedy']:.3f})" for r in c["seeds"]]
+        per = [f"{r['success_sampled']:.3f} ({r['success_greedy']:.3f}"
+               + (f"; {r['starts_solved']}/{r['starts']}" if "starts_solved" in r else "") + ")"
+               for r in c["seeds"]]
         rows.append([c["label"], f"{c['env_steps']:,}", *per, f"{c['median_sampled']:.3f}",
-                     f"{c['min_sampled']:.3f}–{c['max_sampled']:.3f}", f"{c['wall_s']:.0f}"])
+                     f"{c['min_sampled']:.3f}–{c['max_sampled']:.3f}", f"{c['wall_s']:.0f}",
+                     c.get("measured", "?")])
     return "\n".join([
-        f"## {result['env']} over seeds: the preset without and with polishing", "",
-        md_table(["run", "env steps", *[f"seed {s}: sampled (greedy)" for s in seeds],
-                  "median sampled", "min–max", "wall s (all seeds)"], rows), "",
+        f"## {result['env']} over seeds: the preset with and without the novelty bonus", "",
+        md_table(["run", "env steps",
+                  *[f"seed {s}: sampled (greedy; starts solved)" for s in seeds],
+                  "median sampled", "min–max", "wall s (all seeds)", "measured"], rows), "",
         "The `breakout-ball` preset with the pipeline's bolt on the TRUE DFA (as in the presets "
         "section), the seeds trained in one `jax.vmap`; each seed judged by the true DFA on "
         f"{result['configs'][0]['episodes']} episodes, sampled (the goal's figure) and greedy. "
         "Polishing (`PPOConfig.polish_share`): the last updates restart the learning rate at "
         "`polish_lr`, scale the entropy bonus and uniform term by `polish_reg_scale` and restart "
-        "Adam. Runs differing only in float rounding diverge on this task, so compare "
-        "distributions over seeds, not one seed.",
+        "Adam. Novelty bonus (`PPOConfig.novelty_coef`): `coef / sqrt(n)` per step, `n` the "
+        "run's visits of the new observation's SimHash bucket. Starts solved: of the 18 starts "
+        "(ball x, dx), those the greedy policy completes (one, x=3 dx=+1, is unsolvable: see the "
+        "ceiling section); not measured for rows from before this column. Runs differing only "
+        "in float rounding diverge on this task, so compare distributions over seeds, not one "
+        "seed. Each row was measured at its own date (`--merge` keeps the rows not rerun).",
     ])
 
 
 def main() -> None:
-    quick_smoke_main(NAME, __doc__, run, markdown)
+    import argparse
+    import json
+
+    from benchmarks.common import result_stem, results_dir
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--smoke", action="store_true")
+    p.add_argument("--configs", nargs="+", choices=sorted(CONFIGS), default=None,
+                   help="configurations to run (default: all)")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored configurations that are not rerun")
+    a = p.parse_args()
+    previous = None
+    if a.merge:
+        path = results_dir(a.smoke) / f"{result_stem(NAME, machine_info())}.json"
+        if path.exists():
+            data = json.loads(path.read_text())
+            previous = data.get("configs", [])
+            for c in previous:  # rows from before per-row dates
+                c.setdefault("measured", data.get("machine", {}).get("date", "?"))
+    result = run(a.quick, a.smoke, a.configs, previous)
+    write_result(NAME, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
 
 
 if __name__ == "__main__":

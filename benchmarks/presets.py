@@ -11,6 +11,10 @@ with each option off in turn.
     python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
     python -m benchmarks.presets --quick    # sapientino-diff and minecraft-diff presets only
     python -m benchmarks.presets --smoke    # tiny budgets (plumbing only)
+    python -m benchmarks.presets --merge --envs breakout-ball   # rerun one preset, keep the
+                                            # stored rows (and ablation) of the others
+
+Each row records when it was measured (``measured``), so merged results stay traceable.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import time
 
 import jax
 
-from benchmarks.common import md_table, quick_smoke_main
+from benchmarks.common import machine_info, md_table, write_result
 
 NAME = "presets"
 ENVS = {  # env -> game
@@ -55,19 +59,29 @@ def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
         "dfa_heads": pcfg.dfa_heads, "uniform_coef": pcfg.uniform_coef,
         "env_steps": pcfg.num_updates * pcfg.batch_size, "wall_s": wall, "episodes": n,
         "success_greedy": ev["success_rate_greedy"], "success_sampled": ev["success_rate"],
-        "mean_steps_to_success": ev["mean_steps_to_success"],
+        "mean_steps_to_success": ev["mean_steps_to_success"], "measured": machine_info()["date"],
     }
 
 
-def run(quick: bool, smoke: bool = False) -> dict:
+def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
+        previous: dict | None = None) -> dict:
+    """``envs``: the presets to run (default all; with it, no ablation is run);
+    ``previous``: a stored result whose preset rows not rerun, and ablation, are kept."""
     rows, ablation = [], []
-    envs = ["sapientino-diff", "minecraft-diff"] if quick else list(ENVS)
+    only = envs
+    envs = envs or (["sapientino-diff", "minecraft-diff"] if quick else list(ENVS))
     for env_name in envs:
         print(f"== preset {env_name}", flush=True)
         rows.append(run_one(env_name, {}, smoke))
         print(f"   sampled {rows[-1]['success_sampled']:.3f} in {rows[-1]['wall_s']:.0f} s",
               flush=True)
-    if not quick:
+    if previous is not None:
+        fresh = {r["env"]: r for r in rows}
+        stored = {r["env"]: r for r in previous.get("presets", [])}
+        rows = [fresh.get(e) or stored[e] for e in ENVS if e in fresh or e in stored]
+        if only:
+            ablation = list(previous.get("ablation", []))
+    if not quick and not only:
         for env_name in ("sapientino-diff", "minecraft-diff"):
             for label, over in ABLATION.items():
                 print(f"== ablation {env_name}: {label}", flush=True)
@@ -88,7 +102,8 @@ def markdown(result: dict) -> str:
         "Each preset of `rbil_jax.ppo.PRESETS`, one seed, with the pipeline's bolt on the TRUE "
         "DFA (progress shaping, goal reward 30, terminate on acceptance); success judged by the "
         "true DFA on the episodes counted in the JSON (1000), sampled (the goal's figure) and "
-        "greedy policy. Wall time includes compilation.",
+        "greedy policy. Wall time includes compilation. Measured: "
+        + "; ".join(f"{r['env']} {r.get('measured', '?')}" for r in result["presets"]) + ".",
     ]
     if result["ablation"]:
         arows = [[r["env"], r["label"], r["dfa_heads"], r["uniform_coef"],
@@ -102,7 +117,30 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    quick_smoke_main(NAME, __doc__, run, markdown)
+    import argparse
+    import json
+
+    from benchmarks.common import result_stem, results_dir
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--smoke", action="store_true")
+    p.add_argument("--envs", nargs="+", choices=list(ENVS), default=None,
+                   help="presets to run (default: all, and the ablation)")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored rows of the presets not rerun, and the ablation")
+    a = p.parse_args()
+    previous = None
+    if a.merge:
+        path = results_dir(a.smoke) / f"{result_stem(NAME, machine_info())}.json"
+        if path.exists():
+            previous = json.loads(path.read_text())
+            date = previous.get("machine", {}).get("date", "?")
+            for r in previous.get("presets", []) + previous.get("ablation", []):
+                r.setdefault("measured", date)  # rows from before per-row dates
+    result = run(a.quick, a.smoke, a.envs, previous)
+    write_result(NAME, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
 
 
 if __name__ == "__main__":

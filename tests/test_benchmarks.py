@@ -329,3 +329,19 @@ def test_word_formats_a_trace_for_the_tables():
     assert common.word([]) == "ε (the empty trace)"
     assert common.word(None) == "none (equivalent)"
     assert common.word(["red", "green"]) == "red; green"  # steps as plain names
+
+
+def test_ball_seeds_merge_keeps_the_rows_not_rerun():
+    from benchmarks import ball_seeds as bs
+
+    (old_label, _), (new_label, _) = bs.CONFIGS.values()
+    stored = [{"label": old_label, "median_sampled": 0.5}, {"label": "gone", "x": 1},
+              {"label": new_label, "median_sampled": 0.1}]
+    fresh = {new_label: {"label": new_label, "median_sampled": 0.9}}
+    got = bs.merge_configs(fresh, stored, [0, 1])
+    assert [c["label"] for c in got] == [old_label, new_label]
+    assert [c["median_sampled"] for c in got] == [0.5, 0.9]
+    assert all(c["seeds_run"] == [0, 1] for c in got)
+    # a row stored for other seeds is not kept
+    other = [{"label": old_label, "median_sampled": 0.5, "seeds_run": [0]}]
+    assert [c["label"] for c in bs.merge_configs(fresh, other, [0, 1])] == [new_label]
