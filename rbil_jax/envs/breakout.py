@@ -53,9 +53,11 @@ paddle moves first, then the ball, towards the target cell ``(x + dx, y + dy)``:
 ball on a chosen paddle cell a near-tabular decision for an MLP, and the bricks tell the learner
 how close each column is to empty (which the bolt's state, only telling which column is next,
 does not). With the earlier five scaled scalars and no bricks the ball preset reached 0.04
-success; with these features, a smaller entropy bonus and 10M steps, 0.34-0.83 over 4 seeds
-(median 0.58), and with 3M steps of polishing added (the preset) 0.66-0.76 (median 0.69;
-``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
+success; with these features, a smaller entropy bonus, 10M steps and 3M of polishing,
+0.66-0.76 over 4 seeds (median 0.69): its policies learn the starts whose plans take 77 steps
+and few of those that take 98-107. With a count-based novelty bonus and 16M + 4M steps (the
+preset), 0.80-0.94 (median 0.87), two of the four seeds solving all 17 solvable starts
+(``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
 
 The task (``TASKS``): empty the columns from left to right; see :func:`left_to_right_task`.
 """
