@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import machine_info, md_table, write_result
+from benchmarks.common import machine_info, md_table, merge_main
 
 NAME = "ball_seeds"
 ENV = "breakout-ball"
@@ -106,9 +106,9 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
 
 
 def run(quick: bool, smoke: bool = False, keys: list[str] | None = None,
-        previous: list[dict] | None = None) -> dict:
-    """``keys``: the configurations to run (default all); ``previous``: the stored
-    configurations, kept (by label, with their own ``measured`` date) where not rerun."""
+        stored: dict | None = None) -> dict:
+    """``keys``: the configurations to run (default all); ``stored``: a stored result whose
+    configurations are kept (by label, with their own ``measured`` date) where not rerun."""
     seeds = [0, 1] if (quick or smoke) else [0, 1, 2, 3]
     fresh = {}
     for key in keys or list(CONFIGS):
@@ -116,7 +116,7 @@ def run(quick: bool, smoke: bool = False, keys: list[str] | None = None,
         print(f"== {ENV}: {label}, seeds {seeds}", flush=True)
         fresh[label] = run_config(label, over, seeds, quick, smoke)
     return {"quick": quick, "smoke": smoke, "env": ENV, "seeds": seeds,
-            "configs": merge_configs(fresh, previous or [], seeds)}
+            "configs": merge_configs(fresh, (stored or {}).get("configs", []), seeds)}
 
 
 def merge_configs(fresh: dict[str, dict], previous: list[dict], seeds: list[int]) -> list[dict]:
@@ -162,30 +162,7 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    import argparse
-    import json
-
-    from benchmarks.common import result_stem, results_dir
-
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
-    p.add_argument("--configs", nargs="+", choices=sorted(CONFIGS), default=None,
-                   help="configurations to run (default: all)")
-    p.add_argument("--merge", action="store_true",
-                   help="keep the stored configurations that are not rerun")
-    a = p.parse_args()
-    previous = None
-    if a.merge:
-        path = results_dir(a.smoke) / f"{result_stem(NAME, machine_info())}.json"
-        if path.exists():
-            data = json.loads(path.read_text())
-            previous = data.get("configs", [])
-            for c in previous:  # rows from before per-row dates
-                c.setdefault("measured", data.get("machine", {}).get("date", "?"))
-    result = run(a.quick, a.smoke, a.configs, previous)
-    write_result(NAME, result, markdown(result), smoke=a.smoke)
-    print(markdown(result))
+    merge_main(NAME, __doc__, run, markdown, "--configs", sorted(CONFIGS), ("configs",))
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ figures, so ``python -m benchmarks --assemble`` can rebuild the Goals table from
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import platform
 import statistics
@@ -161,6 +162,21 @@ def result_stem(name: str, machine: dict[str, Any]) -> str:
     return name if backend in (None, "cpu") else f"{name}.{backend}"
 
 
+def stored_result(name: str, smoke: bool, row_keys: tuple[str, ...] = ()) -> dict | None:
+    """The stored result of benchmark ``name`` on this machine's backend (``None`` if there is
+    none), for a ``--merge`` run; each row under ``row_keys`` without a ``measured`` date gets
+    the file's (rows from before per-row dates)."""
+    path = results_dir(smoke) / f"{result_stem(name, machine_info())}.json"
+    if not path.exists():
+        return None
+    data = json.loads(path.read_text())
+    date = data.get("machine", {}).get("date", "?")
+    for key in row_keys:
+        for row in data.get(key, []):
+            row.setdefault("measured", date)
+    return data
+
+
 def repeat_timing(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> dict[str, float]:
     """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times; seconds as
     ``{"median", "min", "max", "repeats"}``. ``fn`` must block until its result is ready.
@@ -229,6 +245,30 @@ def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, An
     p.add_argument("--smoke", action="store_true")
     a = p.parse_args()
     result = run(a.quick, a.smoke)
+    write_result(name, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
+
+
+def merge_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
+               markdown: Callable[[dict[str, Any]], str], option: str, choices: list[str],
+               row_keys: tuple[str, ...]) -> None:
+    """The command line of a benchmark with ``--quick``, ``--smoke``, ``option`` (e.g.
+    ``--envs``: the parts to run, default all) and ``--merge`` (keep the stored rows of the
+    parts not rerun): ``run(quick, smoke, parts, stored)``, ``stored`` from
+    :func:`stored_result` (``None`` without ``--merge``); writes and prints as
+    :func:`quick_smoke_main`."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=(doc or name).split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--smoke", action="store_true")
+    p.add_argument(option, nargs="+", choices=choices, default=None,
+                   help="the parts to run (default: all)")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored rows of the parts not rerun")
+    a = p.parse_args()
+    stored = stored_result(name, a.smoke, row_keys) if a.merge else None
+    result = run(a.quick, a.smoke, getattr(a, option.lstrip("-")), stored)
     write_result(name, result, markdown(result), smoke=a.smoke)
     print(markdown(result))
 

@@ -23,7 +23,7 @@ import time
 
 import jax
 
-from benchmarks.common import machine_info, md_table, write_result
+from benchmarks.common import machine_info, md_table, merge_main
 
 NAME = "presets"
 ENVS = {  # env -> game
@@ -117,30 +117,7 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    import argparse
-    import json
-
-    from benchmarks.common import result_stem, results_dir
-
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
-    p.add_argument("--envs", nargs="+", choices=list(ENVS), default=None,
-                   help="presets to run (default: all, and the ablation)")
-    p.add_argument("--merge", action="store_true",
-                   help="keep the stored rows of the presets not rerun, and the ablation")
-    a = p.parse_args()
-    previous = None
-    if a.merge:
-        path = results_dir(a.smoke) / f"{result_stem(NAME, machine_info())}.json"
-        if path.exists():
-            previous = json.loads(path.read_text())
-            date = previous.get("machine", {}).get("date", "?")
-            for r in previous.get("presets", []) + previous.get("ablation", []):
-                r.setdefault("measured", date)  # rows from before per-row dates
-    result = run(a.quick, a.smoke, a.envs, previous)
-    write_result(NAME, result, markdown(result), smoke=a.smoke)
-    print(markdown(result))
+    merge_main(NAME, __doc__, run, markdown, "--envs", list(ENVS), ("presets", "ablation"))
 
 
 if __name__ == "__main__":
