@@ -35,16 +35,18 @@ CONFIGS = {  # key -> (label, overrides on the preset)
 
 
 def solved_starts(benv, env, params, network, policy) -> list[bool]:
-    """Whether the greedy ``policy`` reaches acceptance from each of the ``2 * W`` starts
-    (ball ``x = u // 2``, ``dx = 2 (u % 2) - 1``), by the bolt's (true) DFA."""
+    """Whether the greedy ``policy`` reaches acceptance from each start of
+    :func:`benchmarks.ball_ceiling.starts` (ball ``x``, ``dx``), by the bolt's (true) DFA."""
     import jax
     import jax.numpy as jnp
 
+    from benchmarks.ball_ceiling import starts
+
     horizon = int(params.max_steps_in_episode)
 
-    def episode(u):
+    def episode(x, dx):
         _, st = benv.reset_env(jax.random.PRNGKey(0), params)
-        es = st.env_state.replace(ball_x=u // 2, ball_dx=2 * (u % 2) - 1)
+        es = st.env_state.replace(ball_x=x, ball_dx=dx)
         st = st.replace(env_state=es)
         obs = benv._obs(env.get_obs(es), st.bolt.q)
 
@@ -58,7 +60,8 @@ def solved_starts(benv, env, params, network, policy) -> list[bool]:
         keys = jax.random.split(jax.random.PRNGKey(0), horizon)
         return jax.lax.scan(body, (obs, st, False, False), keys)[0][3]
 
-    return [bool(x) for x in jax.jit(jax.vmap(episode))(jnp.arange(2 * env.width))]
+    xs, dxs = (jnp.asarray(v, jnp.int32) for v in zip(*starts(env), strict=True))
+    return [bool(ok) for ok in jax.jit(jax.vmap(episode))(xs, dxs)]
 
 
 def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from typing import Any
@@ -35,8 +34,6 @@ from typing import Any
 from benchmarks.common import (
     md_table,
     pretty_command,
-    result_stem,
-    results_dir,
     word,
     write_result,
 )
@@ -183,12 +180,9 @@ def merge_entries(previous: list[dict], new: list[dict]) -> list[dict]:
 
 def load_previous(smoke: bool) -> list[dict]:
     """The ``games`` entries of the stored result (none if there is no file)."""
-    from benchmarks.common import machine_info
+    from benchmarks.common import stored_result
 
-    path = results_dir(smoke) / f"{result_stem(NAME, machine_info())}.json"
-    if not path.exists():
-        return []
-    data = json.loads(path.read_text())
+    data = stored_result(NAME, smoke) or {}
     for r in data.get("games", []):  # entries from before per-entry commands
         r.setdefault("command", pretty_command(data.get("machine", {}).get("command", "?")))
     return list(data.get("games", []))
