@@ -442,6 +442,15 @@ def _flat(x: jax.Array, batch_dims: int) -> jax.Array:
     return jnp.reshape(x, x.shape[:batch_dims] + (-1,)).astype(jnp.float32)
 
 
+def _flat_stored(x: jax.Array, batch_dims: int) -> jax.Array:
+    """``x`` flattened after ``batch_dims``, kept ``bool`` if it is (MinAtar's grids: a
+    quarter of the bytes to store and to gather per minibatch), else ``float32``; the
+    network casts it to ``float32``."""
+    if x.dtype == jnp.bool_:
+        return jnp.reshape(x, x.shape[:batch_dims] + (-1,))
+    return _flat(x, batch_dims)
+
+
 def _pick(logp_all: jax.Array, action: jax.Array) -> jax.Array:
     """``float32[B]`` ``logp_all[b, action[b]]`` as a masked sum: no gather, so its gradient
     is no scatter (both slow on XLA:CPU)."""
@@ -483,7 +492,8 @@ def simhash(obs_size: int, bits: int) -> Callable[[jax.Array], jax.Array]:
     powers = jnp.left_shift(jnp.uint32(1), jnp.arange(bits, dtype=jnp.uint32))
 
     def bucket(obs: jax.Array) -> jax.Array:
-        positive = (obs.reshape(obs.shape[0], -1) @ planes > 0).astype(jnp.uint32)
+        x = jnp.asarray(obs.reshape(obs.shape[0], -1), jnp.float32)
+        positive = (x @ planes > 0).astype(jnp.uint32)
         return jnp.sum(positive * powers, axis=-1).astype(jnp.int32)
 
     return bucket
@@ -600,7 +610,7 @@ def make_train(
             key = jax.random.key_data(key)
         key, k_net, k_env = jax.random.split(key, 3)
         obs, env_state = v_reset(jax.random.split(k_env, n_env), params)
-        obs = _flat(obs, 1)
+        obs = _flat_stored(obs, 1)
         net_params = network.init(k_net, obs[:1])
         ts = TrainState.create(apply_fn=network.apply, params=net_params, tx=tx)
         return RunnerState(
@@ -625,7 +635,7 @@ def make_train(
         logp_all = jax.nn.log_softmax(logits)
         logp = _pick(logp_all, action)
         obs, env_state, reward, done, info = env_step(step_keys, runner.env_state, action)
-        obs = constrain(_flat(obs, 1))
+        obs = constrain(_flat_stored(obs, 1))
         env_state = constrain(env_state)
         done = jnp.asarray(done, bool)
         reward = jnp.asarray(reward, jnp.float32)

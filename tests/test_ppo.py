@@ -247,6 +247,26 @@ def test_novelty_bonus_drives_the_policy_to_rarely_seen_states():
     assert visits[1.0] >= 2 * visits[1e-6], visits
 
 
+class BoolCorridor(Corridor):
+    """The corridor with its one-hot observation as ``bool`` (as MinAtar's grids are)."""
+
+    def obs(self, state):
+        return super().obs(state).astype(bool)
+
+
+def test_bool_observations_are_stored_as_bool_and_train_as_float():
+    """A ``bool`` observation stays ``bool`` in the runner (a quarter of the bytes to store
+    and gather) and trains exactly as the same observation given as ``float32``; the novelty
+    hash reads it too."""
+    cfg = TOY.replace(novelty_coef=0.5, novelty_bits=12)
+    as_bool = jax.jit(make_train(cfg, BoolCorridor(8)))(KEY0)
+    as_float = jax.jit(make_train(cfg, Corridor(8)))(KEY0)
+    chex.assert_type(as_bool.runner_state.obs, bool)
+    chex.assert_type(as_float.runner_state.obs, jnp.float32)
+    chex.assert_trees_all_equal(as_bool.params, as_float.params)
+    chex.assert_trees_all_equal(as_bool.runner_state.counts, as_float.runner_state.counts)
+
+
 def test_dfa_heads_select_the_head_of_the_dfa_state():
     from rbil_jax.ppo import make_network
 
