@@ -8,10 +8,11 @@ with the pipeline's bolt on the TRUE DFA (as ``benchmarks/presets.py``) for each
 judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's figure, and
 greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
 Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
-3M of polishing without the novelty bonus, and the preset, 16M steps with the novelty bonus
-(``novelty_coef = 1``) and 4M of polishing.
+3M of polishing without the novelty bonus; 16M steps with the novelty bonus at
+``novelty_coef = 1`` and 4M of polishing (the preset before the next); and the preset, the same
+with ``novelty_coef = 2``.
 
-    python -m benchmarks.ball_seeds            # 4 seeds x 2 configurations (about 30 min)
+    python -m benchmarks.ball_seeds            # 4 seeds x 3 configurations (about 55 min)
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
     python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)
@@ -30,7 +31,8 @@ ENV = "breakout-ball"
 CONFIGS = {  # key -> (label, overrides on the preset)
     "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
                                        "novelty_coef": 0.0}),
-    "preset": ("16M + 4M polish, novelty bonus (the preset)", {}),
+    "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty_coef": 1.0}),
+    "preset": ("16M + 4M polish, novelty_coef 2 (the preset)", {}),
 }
 
 

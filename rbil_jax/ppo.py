@@ -242,7 +242,7 @@ PRESETS: dict[str, PPOConfig] = {
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
         hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
-        novelty_coef=1.0,
+        novelty_coef=2.0,
     ),
 }
 

@@ -334,11 +334,12 @@ def test_word_formats_a_trace_for_the_tables():
 def test_ball_seeds_merge_keeps_the_rows_not_rerun():
     from benchmarks import ball_seeds as bs
 
-    (old_label, _), (new_label, _) = bs.CONFIGS.values()
+    labels = [label for label, _ in bs.CONFIGS.values()]
+    old_label, new_label = labels[0], labels[-1]
     stored = [{"label": old_label, "median_sampled": 0.5}, {"label": "gone", "x": 1},
               {"label": new_label, "median_sampled": 0.1}]
     fresh = {new_label: {"label": new_label, "median_sampled": 0.9}}
-    got = bs.merge_configs(fresh, stored, [0, 1])
+    got = bs.merge_configs(fresh, stored, [0, 1])  # the middle configuration: neither
     assert [c["label"] for c in got] == [old_label, new_label]
     assert [c["median_sampled"] for c in got] == [0.5, 0.9]
     assert all(c["seeds_run"] == [0, 1] for c in got)
