@@ -94,8 +94,6 @@ class PPOConfig:
     it succeeded in about 1 training episode in 1000); with it, the preset solves all 17
     solvable starts on some seeds (``benchmarks/ball_seeds.py``, figures in
     ``benchmarks/RESULTS.md``).
-    Measured on breakout-ball over 4 seeds (``benchmarks/ball_seeds.py``, figures in
-    ``benchmarks/RESULTS.md``).
 
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
@@ -375,10 +373,10 @@ def make_network(config: PPOConfig, num_actions: int, env: Any = None) -> ActorC
 class RunnerState:
     """Everything a training run carries between updates (checkpointable).
 
-    ``obs`` float32[N, D]; ``key`` raw uint32[2]; ``ep_return`` float32[N], ``ep_length``
-    int32[N] the running episode statistics; ``update`` int32[] updates done so far;
-    ``counts`` int32[2**novelty_bits] the visits per SimHash bucket (int32[1], unused, without
-    a novelty bonus).
+    ``obs`` float32[N, D] (bool[N, D] for a bool observation); ``key`` raw uint32[2];
+    ``ep_return`` float32[N], ``ep_length`` int32[N] the running episode statistics;
+    ``update`` int32[] updates done so far; ``counts`` int32[2**novelty_bits] the visits per
+    SimHash bucket (int32[1], unused, without a novelty bonus).
     """
 
     train_state: TrainState
