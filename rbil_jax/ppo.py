@@ -235,8 +235,8 @@ PRESETS: dict[str, PPOConfig] = {
     # aiming needs a near-deterministic policy at the catch: a smaller uniform term and
     # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success);
     # the starts whose plans take 98-107 steps are found only with the novelty bonus; 16M
-    # steps then 4M of polishing (benchmarks/ball_seeds.py compares it over 4 seeds with
-    # the earlier 10M + 3M polish without the bonus)
+    # steps with it at coef 2, then 4M of polishing (benchmarks/ball_seeds.py compares it over
+    # 4 seeds with coef 1 and with the earlier 10M + 3M polish without the bonus)
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
         hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
@@ -437,16 +437,11 @@ def check_finite(metrics: dict[str, Any]) -> None:
 
 
 def _flat(x: jax.Array, batch_dims: int) -> jax.Array:
-    return jnp.reshape(x, x.shape[:batch_dims] + (-1,)).astype(jnp.float32)
-
-
-def _flat_stored(x: jax.Array, batch_dims: int) -> jax.Array:
-    """``x`` flattened after ``batch_dims``, kept ``bool`` if it is (MinAtar's grids: a
-    quarter of the bytes to store and to gather per minibatch), else ``float32``; the
+    """``x`` flattened after ``batch_dims``: ``bool`` kept ``bool`` (MinAtar's grids: a quarter
+    of the bytes to store and to gather per minibatch), anything else as ``float32``; the
     network casts it to ``float32``."""
-    if x.dtype == jnp.bool_:
-        return jnp.reshape(x, x.shape[:batch_dims] + (-1,))
-    return _flat(x, batch_dims)
+    x = jnp.reshape(x, x.shape[:batch_dims] + (-1,))
+    return x if x.dtype == jnp.bool_ else x.astype(jnp.float32)
 
 
 def _pick(logp_all: jax.Array, action: jax.Array) -> jax.Array:
@@ -482,10 +477,10 @@ def _permutation(key: jax.Array, n: int) -> jax.Array:
 
 def simhash(obs_size: int, bits: int) -> Callable[[jax.Array], jax.Array]:
     """SimHash (Charikar 2002; for exploration, Tang et al. 2017): ``bucket(obs)`` maps
-    ``float32[N, obs_size]`` to ``int32[N]`` in ``[0, 2**bits)``, bit ``i`` the sign of the
-    observation's projection on the ``i``-th of ``bits`` fixed Gaussian directions (drawn from a
-    fixed key, the same for every run). Observations at a small angle share a bucket; one-hot
-    observations that differ in one block mostly do not."""
+    ``float32[N, obs_size]`` (or ``bool``) to ``int32[N]`` in ``[0, 2**bits)``, bit ``i`` the
+    sign of the observation's projection on the ``i``-th of ``bits`` fixed Gaussian directions
+    (drawn from a fixed key, the same for every run). Observations at a small angle share a
+    bucket; one-hot observations that differ in one block mostly do not."""
     planes = jax.random.normal(jax.random.PRNGKey(0x5EED), (obs_size, bits), jnp.float32)
     powers = jnp.left_shift(jnp.uint32(1), jnp.arange(bits, dtype=jnp.uint32))
 
@@ -608,7 +603,7 @@ def make_train(
             key = jax.random.key_data(key)
         key, k_net, k_env = jax.random.split(key, 3)
         obs, env_state = v_reset(jax.random.split(k_env, n_env), params)
-        obs = _flat_stored(obs, 1)
+        obs = _flat(obs, 1)
         net_params = network.init(k_net, obs[:1])
         ts = TrainState.create(apply_fn=network.apply, params=net_params, tx=tx)
         return RunnerState(
@@ -633,7 +628,7 @@ def make_train(
         logp_all = jax.nn.log_softmax(logits)
         logp = _pick(logp_all, action)
         obs, env_state, reward, done, info = env_step(step_keys, runner.env_state, action)
-        obs = constrain(_flat_stored(obs, 1))
+        obs = constrain(_flat(obs, 1))
         env_state = constrain(env_state)
         done = jnp.asarray(done, bool)
         reward = jnp.asarray(reward, jnp.float32)

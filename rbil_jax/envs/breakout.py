@@ -55,8 +55,9 @@ how close each column is to empty (which the bolt's state, only telling which co
 does not). With the earlier five scaled scalars and no bricks the ball preset reached 0.04
 success; with these features, a smaller entropy bonus, 10M steps and 3M of polishing,
 0.66-0.76 over 4 seeds (median 0.69): its policies learn the starts whose plans take 77 steps
-and few of those that take 98-107. With a count-based novelty bonus and 16M + 4M steps (the
-preset), 0.80-0.94 (median 0.87), two of the four seeds solving all 17 solvable starts
+and few of those that take 98-107. With a count-based novelty bonus and 16M + 4M steps,
+0.80-0.94 (median 0.87) at ``novelty_coef = 1`` and 0.645-0.924 (median 0.903) at 2 (the
+preset); seeds that find the long plans solve 16 or 17 of the 17 solvable starts
 (``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
 
 The task (``TASKS``): empty the columns from left to right; see :func:`left_to_right_task`.
