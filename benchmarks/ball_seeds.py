@@ -32,7 +32,8 @@ CONFIGS = {  # key -> (label, overrides on the preset)
     "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
                                        "novelty_coef": 0.0}),
     "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty_coef": 1.0}),
-    "preset": ("16M + 4M polish, novelty_coef 2 (the preset)", {}),
+    "novelty-2": ("16M + 4M polish, novelty_coef 2, one learner", {"candidates": 1}),
+    "preset": ("best of 2 learners after 16M, then 4M polish, novelty_coef 2 (the preset)", {}),
 }
 
 
@@ -103,7 +104,7 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
     sampled = [r["success_sampled"] for r in rows]
     return {
         "label": label, "overrides": overrides, "measured": machine_info()["date"],
-        "env_steps": pcfg.num_updates * pcfg.batch_size,
+        "env_steps": pcfg.env_steps,
         "polish_updates": pcfg.polish_updates, "episodes": n, "wall_s": wall, "seeds": rows,
         "median_sampled": float(np.median(sampled)), "min_sampled": float(min(sampled)),
         "max_sampled": float(max(sampled)),

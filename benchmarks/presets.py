@@ -57,7 +57,7 @@ def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
     return {
         "env": env_name, "task": cfg.task_name, "overrides": overrides,
         "dfa_heads": pcfg.dfa_heads, "uniform_coef": pcfg.uniform_coef,
-        "env_steps": pcfg.num_updates * pcfg.batch_size, "wall_s": wall, "episodes": n,
+        "env_steps": pcfg.env_steps, "wall_s": wall, "episodes": n,
         "success_greedy": ev["success_rate_greedy"], "success_sampled": ev["success_rate"],
         "mean_steps_to_success": ev["mean_steps_to_success"], "measured": machine_info()["date"],
     }

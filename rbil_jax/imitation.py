@@ -333,49 +333,92 @@ def train_ppo(
 ):
     """Train PPO in chunks of ``chunk_updates`` updates, checkpointing after each chunk (and
     resuming from ``checkpoint`` if it exists). Returns ``(policy_params, metrics)`` with
-    metrics as numpy arrays (one row per update)."""
+    metrics as numpy arrays (one row per update), the same as ``make_train(config, env,
+    params)(key)`` gives in one call.
+
+    With ``config.candidates > 1`` the first ``config.candidate_updates`` updates run every
+    candidate (checkpointed with a leading candidate axis, their metrics ``[candidates, n]``
+    in the ``.metrics.json``); then the best is kept (:class:`rbil_jax.ppo.PPOConfig`) and
+    the checkpoint holds that learner alone."""
     from rbil_jax.ppo import check_finite, load_checkpoint, make_train, save_checkpoint
 
     train = make_train(config, env, params)
-    n_total = config.num_updates
+    n_total, n_cand = config.num_updates, config.candidate_updates
     chunk = max(1, min(chunk_updates, n_total))
     run = jax.jit(train.run, static_argnums=1)
-    runner = jax.jit(train.init)(key)
-    metrics: list[dict[str, np.ndarray]] = []
+    run_c = jax.jit(train.run_candidates, static_argnums=1)
+    runner = runners = None
+    metrics: list[dict[str, np.ndarray]] = []  # the kept learner's rows
+    cand: list[dict[str, np.ndarray]] = []  # the candidate phase's rows, [candidates, n]
     mpath = checkpoint.with_suffix(".metrics.json") if checkpoint else None
-    if checkpoint is not None and checkpoint.exists() and mpath.exists():
-        runner = load_checkpoint(checkpoint, runner)
-        saved = read_json(mpath)
-        metrics = [{k: np.asarray(v) for k, v in saved.items()}]
-    done = int(runner.update)
+    resume = checkpoint is not None and checkpoint.exists() and mpath.exists()
+    saved = {k: np.asarray(v) for k, v in read_json(mpath).items()} if resume else {}
+    if n_cand and (not saved or saved["episode_return"].ndim == 2):
+        runners = jax.jit(train.init_candidates)(key)
+        if saved:
+            runners = load_checkpoint(checkpoint, runners)
+            cand = [saved]
+        done = int(runners.update[0])
+    else:
+        runner = jax.jit(train.init)(key)
+        if saved:
+            runner = load_checkpoint(checkpoint, runner)
+            metrics = [saved]
+        done = int(runner.update)
+
+    def keep(m: dict[str, np.ndarray], best: int) -> dict[str, np.ndarray]:
+        return {**m, "candidate": np.full(len(m["episode_return"]), best, np.int32)}
+
+    best = int(saved["candidate"][0]) if "candidate" in saved else 0
     t0 = time.perf_counter()
     while done < n_total:
-        n = min(chunk, n_total - done)
-        runner, m = run(runner, n)
-        m = jax.device_get(m)
-        check_finite(m)
-        metrics.append({k: np.asarray(v) for k, v in m.items()})
+        if runners is not None:
+            n = min(chunk, n_cand - done)
+            runners, m = run_c(runners, n)
+            m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+            check_finite(m)
+            cand.append(m)
+            last = {k: float(np.nanmax(v[:, -1])) for k, v in m.items()}
+            who = f"best of {config.candidates} candidates"
+        else:
+            n = min(chunk, n_total - done)
+            runner, m = run(runner, n)
+            m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+            check_finite(m)
+            metrics.append(keep(m, best) if n_cand else m)
+            last = {k: float(v[-1]) for k, v in m.items()}
+            who = ""
         done += n
+        if runners is not None and done == n_cand:
+            rows = _concat(cand, axis=1)
+            runner, b = jax.jit(train.select)(runners, rows)
+            best, runners = int(b), None
+            metrics = [keep({k: v[best] for k, v in rows.items()}, best)]
+            who = f"kept candidate {best}"
         if checkpoint is not None:
-            merged = _concat(metrics)
-            save_checkpoint(checkpoint, runner)
+            if runners is not None:
+                save_checkpoint(checkpoint, runners)
+                merged = _concat(cand, axis=1)
+            else:
+                save_checkpoint(checkpoint, runner)
+                merged = _concat(metrics)
             atomic_write_json(mpath, {k: v.tolist() for k, v in merged.items()}, indent=None)
         if progress is not None:
-            last = {k: float(v[-1]) for k, v in m.items()}
-            steps = done * config.batch_size
             el = time.perf_counter() - t0
             progress(
-                f"  {label} update {done}/{n_total}  steps {steps:,}  "
+                f"  {label} update {done}/{n_total}  steps {int(last['env_steps']):,}  "
                 f"success {last.get('goal_success', float('nan')):.3f}  "
                 f"return {last.get('episode_return', float('nan')):.3f}  [{el:.0f} s]"
+                + (f"  ({who})" if who else "")
             )
     return runner.train_state.params, _concat(metrics)
 
 
-def _concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def _concat(chunks: list[dict[str, np.ndarray]], axis: int = 0) -> dict[str, np.ndarray]:
     if not chunks:
         return {}
-    return {k: np.concatenate([np.atleast_1d(c[k]) for c in chunks]) for k in chunks[0]}
+    return {k: np.concatenate([np.atleast_1d(c[k]) for c in chunks], axis=axis)
+            for k in chunks[0]}
 
 
 def rollout_fluents(
@@ -704,7 +747,7 @@ def _trained(env_name: str, pcfg, ev: dict, metrics: dict) -> dict:
     return {
         "env": env_name,
         "ppo": dataclasses.asdict(pcfg),
-        "env_steps": int(pcfg.num_updates * pcfg.batch_size),
+        "env_steps": int(pcfg.env_steps),
         "success_rate": ev["success_rate"],
         "evaluation": ev,
         "curve": _curve(metrics, pcfg.batch_size),
@@ -714,7 +757,10 @@ def _trained(env_name: str, pcfg, ev: dict, metrics: dict) -> dict:
 def _curve(metrics: dict, batch: int) -> dict:
     if not metrics:
         return {}
-    steps = (np.arange(len(metrics["episode_return"])) + 1) * batch
+    steps = metrics.get("env_steps")
+    if steps is None:
+        steps = (np.arange(len(metrics["episode_return"])) + 1) * batch
+    steps = np.asarray(steps).astype(np.int64)
     keep = ("episode_return", "goal_success", "dfa_failure", "episode_length")
     return {"env_steps": steps.tolist(), **{k: metrics[k].tolist() for k in keep if k in metrics}}
 

@@ -34,6 +34,9 @@ import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
+#: the metrics :attr:`PPOConfig.select_by` may name
+SELECT_BY = ("goal_success", "episode_return")
+
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "tanh": jnp.tanh,
     "relu": nn.relu,
@@ -95,6 +98,19 @@ class PPOConfig:
     solvable starts on some seeds (``benchmarks/ball_seeds.py``, figures in
     ``benchmarks/RESULTS.md``).
 
+    ``candidates`` (1, off, by default): best-of-``candidates`` seeds inside one run. The run
+    starts ``candidates`` independent learners (own network init, env batch, novelty counts;
+    ``jax.vmap`` over them) for its first :attr:`candidate_updates` updates
+    (``candidate_share`` of :attr:`num_updates`, rounded, at least 1, within the main phase),
+    keeps the one whose ``select_by`` metric (``"goal_success"``, the bolt's training success,
+    or ``"episode_return"``) has the highest mean over the last quarter of those updates (at
+    least one; ties to the lowest index), and trains only that one for the remaining updates.
+    Every learner's env steps count: :attr:`env_steps` is the run's total. ``metrics`` has the
+    kept learner's rows, ``metrics["env_steps"]`` counts all learners' steps so far and
+    ``metrics["candidate"]`` is the kept learner's index. A seed of an exploration-bound task
+    either finds the rare long plans early or never does (breakout-ball): keeping the seed
+    that has found them is cheaper than training every seed longer.
+
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
     policy that needed them to explore ends near-deterministic where a task asks for precision.
@@ -127,6 +143,9 @@ class PPOConfig:
     polish_reg_scale: float = 0.1
     novelty_coef: float = 0.0
     novelty_bits: int = 20
+    candidates: int = 1
+    candidate_share: float = 0.25
+    select_by: str = "goal_success"
 
     def __post_init__(self):
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -174,6 +193,12 @@ class PPOConfig:
             raise ValueError(
                 f"novelty_bits must be an integer in [1, 24], got {self.novelty_bits!r}"
             )
+        if not (isinstance(self.candidates, int | np.integer) and self.candidates >= 1):
+            raise ValueError(f"candidates must be a positive integer, got {self.candidates!r}")
+        if not (np.isfinite(self.candidate_share) and 0.0 < self.candidate_share <= 1.0):
+            raise ValueError(f"candidate_share must be in (0, 1], got {self.candidate_share}")
+        if self.select_by not in SELECT_BY:
+            raise ValueError(f"unknown select_by {self.select_by!r}; valid: {list(SELECT_BY)}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}"
@@ -200,6 +225,23 @@ class PPOConfig:
             return 0
         n = self.num_updates
         return min(n - 1, max(1, round(self.polish_share * n)))
+
+    @property
+    def candidate_updates(self) -> int:
+        """Updates run by all :attr:`candidates` learners before the best is kept:
+        ``candidate_share`` of :attr:`num_updates`, rounded, at least 1 and at most the main
+        phase's updates (0 with one candidate)."""
+        if self.candidates == 1:
+            return 0
+        main = self.num_updates - self.polish_updates
+        return min(main, max(1, round(self.candidate_share * self.num_updates)))
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps a run simulates in all: :attr:`num_updates` updates of
+        :attr:`batch_size`, plus the other candidates' :attr:`candidate_updates`."""
+        extra = (self.candidates - 1) * self.candidate_updates
+        return (self.num_updates + extra) * self.batch_size
 
     def replace(self, **changes: Any) -> PPOConfig:
         return dataclasses.replace(self, **changes)
@@ -240,7 +282,7 @@ PRESETS: dict[str, PPOConfig] = {
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
         hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
-        novelty_coef=2.0,
+        novelty_coef=2.0, candidates=2, candidate_share=0.8,
     ),
 }
 
@@ -554,7 +596,12 @@ def make_train(
 
     The returned ``train`` also has ``train.init(key) -> RunnerState`` and
     ``train.run(runner, num_updates) -> (runner, metrics)`` for chunked, checkpointed runs,
-    and ``train.network`` (the flax module).
+    and ``train.network`` (the flax module). With ``config.candidates > 1`` (see
+    :class:`PPOConfig`) a chunked run starts with ``train.init_candidates(key)`` (states with a
+    leading candidate axis), runs them with ``train.run_candidates(runners, n)`` for
+    ``config.candidate_updates`` updates, keeps one with
+    ``train.select(runners, metrics) -> (runner, index)`` and goes on with ``train.run``
+    (:func:`rbil_jax.imitation.train_ppo` does this).
     """
     if not isinstance(config, PPOConfig):
         raise ValueError(f"config must be a PPOConfig, got {type(config).__name__}")
@@ -740,7 +787,10 @@ def make_train(
         ts, aux = jax.lax.scan(minibatch_step, ts, idx)
         return (ts, key, batch), aux
 
-    def update_step(runner: RunnerState, _):
+    n_cand, cand_updates = config.candidates, config.candidate_updates
+
+    def update_core(runner: RunnerState) -> tuple[RunnerState, dict[str, jax.Array]]:
+        """One update (rollout, GAE, minibatch epochs) of one learner, and its metrics."""
         if config.polish_updates:
             # the polishing phase starts with fresh Adam moments, as a fine-tune from saved
             # params would (its learning-rate schedule keeps counting)
@@ -793,31 +843,89 @@ def make_train(
             "value_loss": v_loss.mean(),
             "entropy": ent.mean(),
             "approx_kl": kl.mean(),
-            "env_steps": (runner.update + 1) * config.batch_size,
+            # every candidate's steps count (they all ran the first cand_updates updates)
+            "env_steps": config.batch_size * (
+                runner.update + 1 + (n_cand - 1) * jnp.minimum(runner.update + 1, cand_updates)
+            ),
             "novelty_bonus": traj["bonus"].mean(),
             "nonfinite": jnp.logical_or(jnp.any(nonfinite), jnp.logical_not(params_ok)),
         }
-        if callback is not None:
-            def _host(u, m):
-                callback(int(u), {k: float(v) for k, v in m.items()})
-
-            jax.lax.cond(
-                (runner.update + 1) % log_every == 0,
-                lambda: jax.debug.callback(_host, runner.update + 1, metrics),
-                lambda: None,
-            )
         runner = runner.replace(train_state=ts, key=key, update=runner.update + 1)
+        return runner, metrics
+
+    def log(update: jax.Array, metrics: dict[str, jax.Array]) -> None:
+        """Call ``callback`` after every ``log_every``-th update (``update`` counts from 1)."""
+        if callback is None:
+            return
+
+        def _host(u, m):
+            callback(int(u), {k: float(v) for k, v in m.items()})
+
+        jax.lax.cond(
+            update % log_every == 0,
+            lambda: jax.debug.callback(_host, update, metrics),
+            lambda: None,
+        )
+
+    def update_step(runner: RunnerState, _):
+        runner, metrics = update_core(runner)
+        log(runner.update, metrics)
         return runner, metrics
 
     def run(runner: RunnerState, num_updates: int) -> tuple[RunnerState, dict[str, jax.Array]]:
         return jax.lax.scan(update_step, runner, None, length=int(num_updates))
 
+    def init_candidates(key: jax.Array) -> RunnerState:
+        """``config.candidates`` runner states stacked on a leading axis, from
+        ``split(key, candidates)``."""
+        if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+            key = jax.random.key_data(key)
+        return jax.vmap(init)(jax.random.split(key, n_cand))
+
+    def candidates_step(runners: RunnerState, _):
+        runners, metrics = jax.vmap(update_core)(runners)
+        # the callback sees the candidates' mean (their env_steps: the same on every row)
+        log(runners.update[0], jax.tree.map(lambda x: jnp.mean(x.astype(jnp.float32)), metrics))
+        return runners, metrics
+
+    def run_candidates(
+        runners: RunnerState, num_updates: int
+    ) -> tuple[RunnerState, dict[str, jax.Array]]:
+        """``num_updates`` updates of every candidate (``init_candidates``' states); metrics
+        ``[candidates, num_updates]``."""
+        runners, metrics = jax.lax.scan(candidates_step, runners, None, length=int(num_updates))
+        return runners, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
+
+    def select(
+        runners: RunnerState, metrics: dict[str, jax.Array]
+    ) -> tuple[RunnerState, jax.Array]:
+        """The candidate to keep, ``(runner, index int32[])``: the highest mean of
+        ``metrics[config.select_by]`` (``[candidates, updates]``, the candidate phase's rows)
+        over the last quarter of the rows; NaN rows (no episode ended) are skipped."""
+        rows = metrics[config.select_by]
+        rows = rows[:, -max(1, rows.shape[1] // 4):]
+        seen = jnp.isfinite(rows)
+        score = jnp.sum(jnp.where(seen, rows, 0.0), axis=1) / jnp.maximum(seen.sum(axis=1), 1)
+        score = jnp.where(seen.any(axis=1), score, -jnp.inf)
+        best = jnp.argmax(score).astype(jnp.int32)
+        return jax.tree.map(lambda x: x[best], runners), best
+
     def train(key: jax.Array) -> TrainResult:
-        runner, metrics = run(init(key), n_updates_total)
+        if n_cand == 1:
+            runner, metrics = run(init(key), n_updates_total)
+            return TrainResult(runner_state=runner, metrics=metrics)
+        runners, first = run_candidates(init_candidates(key), cand_updates)
+        runner, best = select(runners, first)
+        runner, rest = run(runner, n_updates_total - cand_updates)
+        metrics = jax.tree.map(lambda a, b: jnp.concatenate([a[best], b]), first, rest)
+        metrics["candidate"] = jnp.full(n_updates_total, best, jnp.int32)
         return TrainResult(runner_state=runner, metrics=metrics)
 
     train.init = init
     train.run = run
+    train.init_candidates = init_candidates
+    train.run_candidates = run_candidates
+    train.select = select
     train.network = network
     train.config = config
     return train

@@ -78,6 +78,11 @@ def toy_result(toy_train):
         (dict(novelty_coef=float("inf")), "novelty_coef"),
         (dict(novelty_bits=0), "novelty_bits"),
         (dict(novelty_bits=25), "novelty_bits"),
+        (dict(candidates=0), "candidates"),
+        (dict(candidates=2.0), "candidates"),
+        (dict(candidates=2, candidate_share=0.0), "candidate_share"),
+        (dict(candidates=2, candidate_share=1.5), "candidate_share"),
+        (dict(select_by="entropy"), "select_by"),
     ],
 )
 def test_config_validation(changes, match):
@@ -94,6 +99,13 @@ def test_config_derived_sizes_and_presets():
     assert all(isinstance(p, PPOConfig) for p in PRESETS.values())
     with pytest.raises(ValueError, match="PPOConfig"):
         make_train({"num_envs": 4}, toy_env())
+    assert (c.candidate_updates, c.env_steps) == (0, 39 * 256)
+    c3 = c.replace(candidates=3, candidate_share=0.25, polish_share=0.9)
+    # round(0.25 * 39) = 10 updates, but only 39 - 35 = 4 come before the polish phase
+    assert (c3.polish_updates, c3.candidate_updates) == (35, 4)
+    assert c3.env_steps == (39 + 2 * 4) * 256
+    c3 = c.replace(candidates=3, candidate_share=0.01)
+    assert c3.candidate_updates == 1
 
 
 # ------------------------------------------------------------------------------ network options
@@ -530,3 +542,108 @@ def test_progress_callback():
     assert calls[-1][1]["actor_loss"] == pytest.approx(float(result.metrics["actor_loss"][-1]))
     with pytest.raises(ValueError, match="log_every"):
         make_train(cfg, env, callback=print, log_every=0)
+
+
+# ------------------------------------------------------------------------------ candidates
+
+CAND = TOY.replace(total_timesteps=TOY.batch_size * 8, candidates=3, candidate_share=0.5)
+
+
+def test_select_keeps_the_best_mean_of_the_last_quarter():
+    env = toy_env()
+    train = make_train(CAND, env)
+    runners = train.init_candidates(KEY0)
+    nan = np.nan
+    rows = np.array([
+        [0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.1, 0.3],  # late mean 0.2: early success ignored
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan, 0.6],  # 0.6: a row without episodes is skipped
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5],  # 0.5
+    ], np.float32)
+    picked, best = train.select(runners, {"goal_success": rows})
+    assert int(best) == 1
+    chex.assert_trees_all_equal(picked, jax.tree.map(lambda x: x[1], runners))
+    only_last = np.where(np.arange(24).reshape(3, 8) == 23, 0.0, nan)
+    _, best = jax.jit(train.select)(runners, {"goal_success": only_last})
+    assert int(best) == 2  # the only candidate with a finished episode
+    by_return = make_train(CAND.replace(select_by="episode_return"), env)
+    _, best = by_return.select(runners, {"goal_success": rows, "episode_return": rows[[1, 2, 0]]})
+    assert int(best) == 0
+
+
+def test_candidates_run_keeps_the_best_and_counts_every_step(tmp_path):
+    env = toy_env()
+    train = make_train(CAND, env)
+    result = jax.device_get(jax.jit(train)(KEY0))
+    m = result.metrics
+    n, k, u1, b = CAND.num_updates, CAND.candidates, CAND.candidate_updates, CAND.batch_size
+    assert u1 == 4
+    assert m["goal_success"].shape == (n,) and m["candidate"].shape == (n,)
+    np.testing.assert_array_equal(
+        m["env_steps"], [b * k * (i + 1) for i in range(u1)]
+        + [b * (k * u1 + i + 1) for i in range(n - u1)])
+    assert m["env_steps"][-1] == CAND.env_steps
+    # the same run by hand: every candidate for u1 updates, the best kept, the rest alone
+    runners, first = jax.jit(train.run_candidates, static_argnums=1)(
+        train.init_candidates(KEY0), u1)
+    first = jax.device_get(first)
+    assert first["goal_success"].shape == (k, u1)
+    late = np.nanmean(first["goal_success"][:, -1:], axis=1)
+    best = int(np.argmax(np.nan_to_num(late, nan=-np.inf)))
+    assert set(m["candidate"].tolist()) == {best}
+    for key in ("actor_loss", "episode_return", "goal_success"):
+        np.testing.assert_array_equal(m[key][:u1], first[key][best], err_msg=key)
+    # each candidate is an ordinary learner from its split key
+    _, alone = jax.device_get(jax.jit(make_train(CAND.replace(candidates=1), env).run,
+                                      static_argnums=1)(
+        train.init(jax.random.split(KEY0, k)[2]), 1))
+    np.testing.assert_allclose(first["actor_loss"][2, :1], alone["actor_loss"], rtol=1e-3,
+                               atol=1e-5)
+    # the candidates differ (own init and env batch)
+    assert len({float(x) for x in first["actor_loss"][:, 0]}) == k
+    # the chunked, checkpointed trainer gives the same run, also resumed between its phases
+    from rbil_jax.imitation import train_ppo
+
+    lines = []
+    pp, chunked = train_ppo(env, env.default_params, CAND, KEY0, tmp_path / "c.msgpack",
+                            chunk_updates=3, progress=lines.append)
+    for key in m:
+        np.testing.assert_array_equal(chunked[key], m[key], err_msg=key)
+    chex.assert_trees_all_equal(pp, result.params)
+    assert any(f"kept candidate {best}" in line for line in lines)
+    for calls in (1, 2):  # a crash in the candidate phase, and one right after the pick
+        ck = tmp_path / f"crash{calls}.msgpack"
+        with pytest.raises(_Crash):
+            train_ppo(env, env.default_params, CAND, KEY0, ck, chunk_updates=3,
+                      progress=_crash_after(calls))
+        pp2, resumed = train_ppo(env, env.default_params, CAND, KEY0, ck, chunk_updates=3)
+        for key in m:
+            np.testing.assert_array_equal(resumed[key], m[key], err_msg=f"{key} ({calls})")
+        chex.assert_trees_all_equal(pp2, result.params)
+
+
+class _Crash(RuntimeError):
+    pass
+
+
+def _crash_after(calls: int):
+    """A progress callback that raises on its ``calls``-th call (after that chunk's
+    checkpoint is written)."""
+    seen = []
+
+    def progress(line: str) -> None:
+        seen.append(line)
+        if len(seen) == calls:
+            raise _Crash(line)
+
+    return progress
+
+
+def test_candidates_progress_callback_sees_their_mean():
+    calls = []
+    env = toy_env()
+    train = make_train(CAND, env, callback=lambda u, m: calls.append((u, m)), log_every=2)
+    result = jax.block_until_ready(jax.jit(train)(KEY0))
+    jax.effects_barrier()
+    assert [u for u, _ in calls] == [2, 4, 6, 8]
+    assert calls[1][1]["env_steps"] == 4 * CAND.candidates * CAND.batch_size
+    assert calls[-1][1]["actor_loss"] == pytest.approx(float(result.metrics["actor_loss"][-1]))
