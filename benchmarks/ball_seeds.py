@@ -9,10 +9,12 @@ judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's 
 greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
 Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
 3M of polishing without the novelty bonus; 16M steps with the novelty bonus at
-``novelty_coef = 1`` and 4M of polishing (the preset before the next); and the preset, the same
-with ``novelty_coef = 2``.
+``novelty_coef = 1`` and 4M of polishing (the preset before the next); the preset, the same
+with ``novelty_coef = 2``; and the preset as the best of 2 learners (``PPOConfig.candidates``:
+both train the 16M main phase, the one with the higher training success over its last quarter
+is kept and polished).
 
-    python -m benchmarks.ball_seeds            # 4 seeds x 3 configurations (about 55 min)
+    python -m benchmarks.ball_seeds            # 4 seeds x 4 configurations (about 90 min)
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
     python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)
@@ -32,8 +34,9 @@ CONFIGS = {  # key -> (label, overrides on the preset)
     "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
                                        "novelty_coef": 0.0}),
     "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty_coef": 1.0}),
-    "novelty-2": ("16M + 4M polish, novelty_coef 2, one learner", {"candidates": 1}),
-    "preset": ("best of 2 learners after 16M, then 4M polish, novelty_coef 2 (the preset)", {}),
+    "preset": ("16M + 4M polish, novelty_coef 2 (the preset)", {}),
+    "best-of-2": ("the preset, best of 2 learners after its 16M", {"candidates": 2,
+                                                                   "candidate_share": 0.8}),
 }
 
 
@@ -159,7 +162,10 @@ def markdown(result: dict) -> str:
         "Polishing (`PPOConfig.polish_share`): the last updates restart the learning rate at "
         "`polish_lr`, scale the entropy bonus and uniform term by `polish_reg_scale` and restart "
         "Adam. Novelty bonus (`PPOConfig.novelty_coef`): `coef / sqrt(n)` per step, `n` the "
-        "run's visits of the new observation's SimHash bucket. Starts solved: of the 18 starts "
+        "run's visits of the new observation's SimHash bucket. Best of 2 "
+        "(`PPOConfig.candidates`): two learners per seed train the main phase, the one with the "
+        "higher training goal success over its last quarter is kept; env steps count both. "
+        "Starts solved: of the 18 starts "
         "(ball x, dx), those the greedy policy completes (one, x=3 dx=+1, is unsolvable: see the "
         "ceiling section); not measured for rows from before this column. Runs differing only "
         "in float rounding diverge on this task, so compare distributions over seeds, not one "

@@ -107,9 +107,10 @@ class PPOConfig:
     least one; ties to the lowest index), and trains only that one for the remaining updates.
     Every learner's env steps count: :attr:`env_steps` is the run's total. ``metrics`` has the
     kept learner's rows, ``metrics["env_steps"]`` counts all learners' steps so far and
-    ``metrics["candidate"]`` is the kept learner's index. A seed of an exploration-bound task
-    either finds the rare long plans early or never does (breakout-ball): keeping the seed
-    that has found them is cheaper than training every seed longer.
+    ``metrics["candidate"]`` is the kept learner's index. It guards against a seed that never
+    finds what the task needs: on breakout-ball, the preset as the best of 2 after its main
+    phase (36M steps in all) lifted the worst of 4 seeds from 0.645 to 0.858 success, not the
+    median (0.898 vs 0.903; ``benchmarks/ball_seeds.py``), so the preset keeps one learner.
 
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a
@@ -282,7 +283,7 @@ PRESETS: dict[str, PPOConfig] = {
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
         hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
-        novelty_coef=2.0, candidates=2, candidate_share=0.8,
+        novelty_coef=2.0,
     ),
 }
 
