@@ -378,7 +378,7 @@ def train_ppo(
             m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
             check_finite(m)
             cand.append(m)
-            last = {k: float(np.nanmax(v[:, -1])) for k, v in m.items()}
+            last = {k: _finite_max(v[:, -1]) for k, v in m.items()}
             who = f"best of {config.candidates} candidates"
         else:
             n = min(chunk, n_total - done)
@@ -412,6 +412,13 @@ def train_ppo(
                 + (f"  ({who})" if who else "")
             )
     return runner.train_state.params, _concat(metrics)
+
+
+def _finite_max(x: np.ndarray) -> float:
+    """The largest finite value of ``x`` (NaN if none: no candidate ended an episode)."""
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.max()) if x.size else float("nan")
 
 
 def _concat(chunks: list[dict[str, np.ndarray]], axis: int = 0) -> dict[str, np.ndarray]:
