@@ -34,9 +34,10 @@ CONFIGS = {  # key -> (label, overrides on the preset)
     "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
                                        "novelty_coef": 0.0}),
     "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty_coef": 1.0}),
-    "preset": ("16M + 4M polish, novelty_coef 2 (the preset)", {}),
-    "best-of-2": ("the preset, best of 2 learners after its 16M", {"candidates": 2,
-                                                                   "candidate_share": 0.8}),
+    "novelty-2": ("16M + 4M polish, novelty_coef 2", {"novelty_coef": 2.0}),
+    "best-of-2": ("novelty_coef 2, best of 2 learners after the 16M", {
+        "novelty_coef": 2.0, "candidates": 2, "candidate_share": 0.8}),
+    "preset": ("16M + 4M polish, novelty_coef 4 (the preset)", {}),
 }
 
 

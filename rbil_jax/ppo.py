@@ -278,12 +278,12 @@ PRESETS: dict[str, PPOConfig] = {
     # aiming needs a near-deterministic policy at the catch: a smaller uniform term and
     # entropy bonus than the other variant-B presets (0.03 / 0.01 left it at 0.1 success);
     # the starts whose plans take 98-107 steps are found only with the novelty bonus; 16M
-    # steps with it at coef 2, then 4M of polishing (benchmarks/ball_seeds.py compares it over
-    # 4 seeds with coef 1 and with the earlier 10M + 3M polish without the bonus)
+    # steps with it at coef 4, then 4M of polishing (benchmarks/ball_seeds.py compares it over
+    # 4 seeds with coef 1 and 2 and with the earlier 10M + 3M polish without the bonus)
     "breakout-ball": PPOConfig(
         num_envs=128, num_steps=64, total_timesteps=20_000_000, lr=1e-3, ent_coef=0.003,
         hidden_sizes=(128, 128), dfa_heads=True, uniform_coef=0.01, polish_share=0.2,
-        novelty_coef=2.0,
+        novelty_coef=4.0,
     ),
 }
 
