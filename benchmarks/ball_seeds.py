@@ -9,12 +9,12 @@ judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's 
 greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
 Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
 3M of polishing without the novelty bonus; 16M steps with the novelty bonus at
-``novelty_coef = 1`` and 4M of polishing (the preset before the next); the preset, the same
-with ``novelty_coef = 2``; and the preset as the best of 2 learners (``PPOConfig.candidates``:
-both train the 16M main phase, the one with the higher training success over its last quarter
-is kept and polished).
+``novelty_coef = 1`` and 4M of polishing; the same at ``novelty_coef = 2``, and at 2 as the
+best of 2 learners (``PPOConfig.candidates``: both train the 16M main phase, the one with the
+higher training success over its last quarter is kept and polished); and the preset, the same
+at ``novelty_coef = 4``.
 
-    python -m benchmarks.ball_seeds            # 4 seeds x 4 configurations (about 90 min)
+    python -m benchmarks.ball_seeds            # 4 seeds x 5 configurations (about 110 min)
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
     python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)

@@ -108,9 +108,10 @@ class PPOConfig:
     Every learner's env steps count: :attr:`env_steps` is the run's total. ``metrics`` has the
     kept learner's rows, ``metrics["env_steps"]`` counts all learners' steps so far and
     ``metrics["candidate"]`` is the kept learner's index. It guards against a seed that never
-    finds what the task needs: on breakout-ball, the preset as the best of 2 after its main
-    phase (36M steps in all) lifted the worst of 4 seeds from 0.645 to 0.858 success, not the
-    median (0.898 vs 0.903; ``benchmarks/ball_seeds.py``), so the preset keeps one learner.
+    finds what the task needs: on breakout-ball at ``novelty_coef = 2``, the best of 2 after
+    the main phase (36M steps in all) lifted the worst of 4 seeds from 0.645 to 0.858 success,
+    not the median (0.898 vs 0.903; ``benchmarks/ball_seeds.py``), so the preset keeps one
+    learner.
 
     ``anneal_reg`` (off by default) decays ``ent_coef`` and ``uniform_coef`` linearly to 0 over
     the run's gradient steps (the schedule ``anneal_lr`` gives the learning rate), so a

@@ -56,9 +56,10 @@ does not). With the earlier five scaled scalars and no bricks the ball preset re
 success; with these features, a smaller entropy bonus, 10M steps and 3M of polishing,
 0.66-0.76 over 4 seeds (median 0.69): its policies learn the starts whose plans take 77 steps
 and few of those that take 98-107. With a count-based novelty bonus and 16M + 4M steps,
-0.80-0.94 (median 0.87) at ``novelty_coef = 1`` and 0.645-0.924 (median 0.903) at 2 (the
-preset); seeds that find the long plans solve 16 or 17 of the 17 solvable starts
-(``benchmarks/ball_seeds.py``, figures in ``benchmarks/RESULTS.md``).
+0.80-0.94 (median 0.87) at ``novelty_coef = 1``, 0.645-0.924 (median 0.903) at 2 and
+0.856-0.935 (median 0.925) at 4 (the preset); seeds that find the long plans solve 16 or 17
+of the 17 solvable starts (``benchmarks/ball_seeds.py``, figures in
+``benchmarks/RESULTS.md``).
 
 The task (``TASKS``): empty the columns from left to right; see :func:`left_to_right_task`.
 """
