@@ -40,8 +40,8 @@ def run_one(env_name: str, mode: str, seeds: int, steps: int | None, smoke: bool
     wall = time.perf_counter() - t0
     final = np.nanmean(succ[:, -5:], axis=1)
     return {
-        "env": env_name, "shaping": mode, "seeds": seeds, "env_steps": pcfg.num_updates
-        * pcfg.batch_size, "wall_s": wall, "final_success": final.tolist(),
+        "env": env_name, "shaping": mode, "seeds": seeds, "env_steps": pcfg.env_steps,
+        "wall_s": wall, "final_success": final.tolist(),
         "curve_steps": ((np.arange(succ.shape[1]) + 1) * pcfg.batch_size).tolist(),
         "curves": np.nan_to_num(succ).tolist(),
     }

@@ -757,19 +757,17 @@ def _trained(env_name: str, pcfg, ev: dict, metrics: dict) -> dict:
         "env_steps": int(pcfg.env_steps),
         "success_rate": ev["success_rate"],
         "evaluation": ev,
-        "curve": _curve(metrics, pcfg.batch_size),
+        "curve": _curve(metrics),
     }
 
 
-def _curve(metrics: dict, batch: int) -> dict:
+def _curve(metrics: dict) -> dict:
+    """The report's learning curve: PPO's own ``env_steps`` (every candidate's steps count)
+    and the per-update success and return."""
     if not metrics:
         return {}
-    steps = metrics.get("env_steps")
-    if steps is None:
-        steps = (np.arange(len(metrics["episode_return"])) + 1) * batch
-    steps = np.asarray(steps).astype(np.int64)
-    keep = ("episode_return", "goal_success", "dfa_failure", "episode_length")
-    return {"env_steps": steps.tolist(), **{k: metrics[k].tolist() for k in keep if k in metrics}}
+    keep = ("env_steps", "episode_return", "goal_success", "dfa_failure", "episode_length")
+    return {k: np.asarray(metrics[k]).tolist() for k in keep if k in metrics}
 
 
 def imitate(

@@ -879,9 +879,7 @@ def make_train(
 
     def init_candidates(key: jax.Array) -> RunnerState:
         """``config.candidates`` runner states stacked on a leading axis, from
-        ``split(key, candidates)``."""
-        if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-            key = jax.random.key_data(key)
+        ``split(key, candidates)`` (``init`` takes raw or typed keys)."""
         return jax.vmap(init)(jax.random.split(key, n_cand))
 
     def candidates_step(runners: RunnerState, _):
