@@ -34,6 +34,8 @@ import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
+from rbil_jax import prng
+
 #: the metrics :attr:`PPOConfig.select_by` may name
 SELECT_BY = ("goal_success", "episode_return")
 
@@ -548,6 +550,34 @@ def _env_sharding(num_envs: int, devices: Sequence[Any] | None):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("envs"))
 
 
+def _unrolled_keys_ok(env: Any, params: Any) -> bool:
+    """Whether the trainer may hand ``env.step`` keys of :data:`rbil_jax.prng.UNROLLED_THREEFRY`
+    (the bits of JAX's default keys, without the hash's rolled loop on the CPU).
+
+    True when :func:`rbil_jax.prng.available` and ``env.step`` traces with such a key and
+    returns a state of the same structure, shapes and dtypes as the state ``env.reset`` gives
+    for a raw key (an env that indexes raw key words, or keeps its key in the state, gets raw
+    keys: the same draws, only slower).
+    """
+    if not prng.available():
+        return False
+
+    def probe(raw):
+        _, state = env.reset(raw, params)
+        return state, env.step(prng.wrap(raw), state, jnp.zeros((), jnp.int32), params)[1]
+
+    try:
+        before, after = jax.eval_shape(probe, jax.ShapeDtypeStruct((2,), jnp.uint32))
+    except Exception:  # any failure means: give this env raw keys
+        return False
+    if jax.tree.structure(before) != jax.tree.structure(after):
+        return False
+    return all(
+        a.shape == b.shape and a.dtype == b.dtype
+        for a, b in zip(jax.tree.leaves(before), jax.tree.leaves(after), strict=True)
+    )
+
+
 def _restart_adam(opt_state: Any, restart: jax.Array) -> Any:
     """``opt_state`` with every ``optax.ScaleByAdamState`` zeroed (count, moments) where
     ``restart`` (``bool[]``) is true; other states (the schedule's count) are kept."""
@@ -643,7 +673,13 @@ def make_train(
         obs_size = int(np.prod(jax.eval_shape(env.reset, jax.random.PRNGKey(0), params)[0].shape))
         bucket_of = simhash(obs_size, config.novelty_bits)
 
+    # the env's own draws (its auto-reset's split, its reset's randint) through keys with an
+    # unrolled threefry hash: the same bits, no rolled loop per draw on XLA:CPU
+    unrolled_keys = _unrolled_keys_ok(env, params)
+
     def env_step(keys, env_state, action):
+        if unrolled_keys:
+            keys = prng.wrap(keys)
         obs, env_state, reward, term, trunc, info = v_step(keys, env_state, action, params)
         return obs, env_state, reward, jnp.logical_or(term, trunc), info
 
