@@ -676,6 +676,7 @@ def make_train(
     # the env's own draws (its auto-reset's split, its reset's randint) through keys with an
     # unrolled threefry hash: the same bits, no rolled loop per draw on XLA:CPU
     unrolled_keys = _unrolled_keys_ok(env, params)
+    unrolled_draws = prng.available()
 
     def env_step(keys, env_state, action):
         if unrolled_keys:
@@ -836,8 +837,13 @@ def make_train(
             ts0 = runner.train_state
             runner = runner.replace(train_state=ts0.replace(
                 opt_state=_restart_adam(ts0.opt_state, first)))
-        key, k_act, k_step, k_upd = jax.random.split(runner.key, 4)
+        # the update's own draws (noise, env keys, minibatch permutations) through the same
+        # unrolled-hash keys as the env's: the same bits
+        rkey = prng.wrap(runner.key) if unrolled_draws else runner.key
+        key, k_act, k_step, k_upd = jax.random.split(rkey, 4)
         keys = jax.random.split(k_step, n_steps * n_env)  # one env-step key per step and env
+        if unrolled_draws:
+            key, keys = jax.random.key_data(key), jax.random.key_data(keys)
         noise = (
             jax.random.gumbel(k_act, (n_steps, n_env, n_actions), jnp.float32),
             keys.reshape((n_steps, n_env) + keys.shape[1:]),
