@@ -443,9 +443,12 @@ def _goals_ppo(r: dict[str, Any]) -> list[dict[str, Any]]:
         equal = ro is not None and rp is not None and ro >= EQUAL_RETURN_FRACTION * rp
         ret = (f"final return {ro:.3g} vs {rp:.3g}" if ro is not None and rp is not None
                else "final return n/a")
+        rounds = r.get("round_speedups")
+        paired = (f"; per round {statistics.median(rounds):.2f}x "
+                  f"({min(rounds):.2f}-{max(rounds):.2f}x)" if rounds else "")
         out.append(goal("ppo_vs_purejaxrl",
-                        f"{sp:.2f}x: ours {_steps_range(ours)} vs PureJaxRL {_steps_range(pjr)}; "
-                        f"{ret} (equal: >= {EQUAL_RETURN_FRACTION:g}x theirs)",
+                        f"{sp:.2f}x: ours {_steps_range(ours)} vs PureJaxRL {_steps_range(pjr)}"
+                        f"{paired}; {ret} (equal: >= {EQUAL_RETURN_FRACTION:g}x theirs)",
                         sp >= 1.2 and equal, value=sp))
     else:
         out.append(goal("ppo_vs_purejaxrl", "not measured (PureJaxRL not installed)", None))

@@ -94,7 +94,7 @@ class _Ours:
             "steps_per_s": steps / med,
             "final_return": float(ret[-1]),
             "timing": {"median": med, "min": min(self.times), "max": max(self.times),
-                       "repeats": len(self.times)},
+                       "repeats": len(self.times), "times": list(self.times)},
         }
 
 
@@ -219,6 +219,11 @@ def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None
     if have_pjr:
         result["purejaxrl"] = _pjr_summary(pjr_runs)
         result["purejaxrl"]["path"] = str(pjr_path)
+        # paired by round (the runs of a round follow each other): a drift of the machine's
+        # speed between rounds cancels in these, not in the ratio of the medians
+        result["round_speedups"] = [
+            p["times"][0] / o for p, o in zip(pjr_runs, bare.times, strict=True)
+        ]
     else:
         print(f"PureJaxRL anchor skipped: need {pjr_path}/ppo.py and {pjr_py} "
               "(see this module's docstring; --purejaxrl / --competitor-python)", file=sys.stderr)
@@ -242,10 +247,14 @@ def markdown(result: dict) -> str:
             rows.append([label, "not run", "", "", "", ""])
     sp = result.get("speedup_vs_purejaxrl")
     ov = result["bolt_overhead"]
+    rounds = result.get("round_speedups")
     goals = [
         "- speed-up vs PureJaxRL: "
         + (f"{sp:.2f}x (goal >= 1.2x at comparable return: {'met' if sp >= 1.2 else 'not met'})"
            if sp is not None else "not measured (PureJaxRL not available)"),
+        *([f"- per round (PureJaxRL's run time / ours, the same round): median "
+           f"{np.median(rounds):.2f}x, {min(rounds):.2f}-{max(rounds):.2f}x over {len(rounds)}"]
+          if rounds else []),
         f"- bolt overhead: {100 * ov:.1f}% (goal <= 10%: {'met' if ov <= 0.10 else 'not met'})",
     ]
     mode = "quick, 1e5 steps" if result["quick"] else "1e6 steps"

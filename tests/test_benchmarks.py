@@ -250,6 +250,12 @@ def test_goal_entries_from_figures():
     by = {g["id"]: g for g in common.goals_for("ppo_throughput", ppo)}
     assert by["bolt_overhead"]["met"] is True
     assert by["ppo_vs_purejaxrl"]["met"] is False  # faster, but return not equal
+    # the per-round (paired) ratios are shown beside the ratio of the medians
+    ppo["purejaxrl"]["final_return"] = 1.0
+    ppo["round_speedups"] = [1.25, 1.4, 1.3]
+    g = {g["id"]: g for g in common.goals_for("ppo_throughput", ppo)}["ppo_vs_purejaxrl"]
+    assert g["met"] is True and "1.33x" in g["figure"] and "per round 1.30x (1.25-1.40x)" in g[
+        "figure"]
 
 
 def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
