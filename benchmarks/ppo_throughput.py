@@ -3,9 +3,10 @@
 Config: PureJaxRL's MinAtar PPO (64 envs x 128 steps, 4 epochs, 8 minibatches, lr 5e-3 annealed,
 relu 64x64, gamma 0.99, GAE 0.95, clip 0.2, ent 0.01, vf 0.5, grad norm 0.5), 1e6 env steps
 (``--quick``: 1e5). Env-steps/s exclude compilation (each train is lowered and compiled first,
-then the compiled call is timed; median of repeats; the three runs take turns, one call each
-per round, so a drift of the machine's speed falls on all alike). Final return = mean return of
-the episodes finished in the last update.
+then the compiled call is timed; median of ``--repeats`` rounds, default 9; the three runs take
+turns, one call each per round, so a drift of the machine's speed falls on all alike; the
+per-round ratios are shown too). Final return = mean return of the episodes finished in the
+last update.
 
 Three runs: (1) ``rbil_jax.ppo`` on the raw gymnax env; (2) the same behind a ``BoltWrapper``
 with a 3-state DFA "two bricks hit" (reward 1, shaping on, never terminates) over the user
@@ -25,7 +26,7 @@ missing, as only PureJaxRL's navix wrapper uses it)::
         /work/bench/purejaxrl/venv/lib/python3.11/site-packages/workvenv.pth
     /work/bench/purejaxrl/venv/bin/pip install distrax tfp-nightly dm-tree  # tfp 0.25: no
 
-Run: ``python -m benchmarks.ppo_throughput [--quick] [--purejaxrl PATH/purejaxrl]
+Run: ``python -m benchmarks.ppo_throughput [--quick] [--repeats N] [--purejaxrl PATH/purejaxrl]
 [--competitor-python PY]`` (or env ``PUREJAXRL_PATH`` / ``PUREJAXRL_PYTHON``); without them
 the anchor is skipped with a message and the goal is reported as not measured.
 """
@@ -47,6 +48,9 @@ from benchmarks.common import machine_info, md_table, write_result
 NAME = "ppo_throughput"
 DEFAULT_PJR = Path("/work/bench/purejaxrl/purejaxrl")
 DEFAULT_PJR_PY = Path("/work/bench/purejaxrl/venv/bin/python")
+# rounds of the three runs: this 2-core VM's speed drifts by up to 20% between minutes, so
+# an odd number well above 3 for the medians
+REPEATS = 9
 
 CONFIG = dict(
     num_envs=64, num_steps=128, update_epochs=4, num_minibatches=8, lr=5e-3, gamma=0.99,
@@ -193,12 +197,14 @@ def bolted_breakout():
 
 
 def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None = None,
-        smoke: bool = False) -> dict:
+        smoke: bool = False, repeats: int = REPEATS) -> dict:
     import gymnax
 
     quick = quick or smoke
     total = _steps(quick, smoke)
-    repeats = 1 if smoke else 5
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    repeats = 1 if smoke else repeats
     genv, gparams = gymnax.make("Breakout-MinAtar")
     benv, bparams = bolted_breakout()
     bare, bolted = _Ours(genv, gparams, total), _Ours(benv, bparams, total)
@@ -280,12 +286,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1e5 env steps instead of 1e6")
     ap.add_argument("--smoke", action="store_true", help="2 updates, 1 repeat (harness check)")
+    ap.add_argument("--repeats", type=int, default=REPEATS,
+                    help=f"rounds of the three runs (default {REPEATS})")
     ap.add_argument("--purejaxrl", default=None,
                     help="folder holding PureJaxRL's ppo.py (env PUREJAXRL_PATH)")
     ap.add_argument("--competitor-python", default=None,
                     help="python with distrax for PureJaxRL (env PUREJAXRL_PYTHON)")
     args = ap.parse_args()
-    result = run(args.quick, args.purejaxrl, args.competitor_python, smoke=args.smoke)
+    result = run(args.quick, args.purejaxrl, args.competitor_python, smoke=args.smoke,
+                 repeats=args.repeats)
     md = markdown(result)
     write_result(NAME, result, md)
     print(md)
