@@ -454,9 +454,12 @@ def _goals_ppo(r: dict[str, Any]) -> list[dict[str, Any]]:
         out.append(goal("ppo_vs_purejaxrl", "not measured (PureJaxRL not installed)", None))
     if ours and bolt:
         ov = r.get("bolt_overhead", 1.0 - bolt["steps_per_s"] / ours["steps_per_s"])
+        per = r.get("round_bolt_overheads")
+        paired = (f"; per round {100 * statistics.median(per):.1f}% "
+                  f"({100 * min(per):.1f}% to {100 * max(per):.1f}%)" if per else "")
         out.append(goal("bolt_overhead",
                         f"{100 * ov:.1f}%: bolted {_steps_range(bolt)} vs bare "
-                        f"{_steps_range(ours)}", ov <= 0.10, value=ov))
+                        f"{_steps_range(ours)}{paired}", ov <= 0.10, value=ov))
     else:
         out.append(goal("bolt_overhead", "not measured", None))
     return out

@@ -235,9 +235,17 @@ def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None
               "(see this module's docstring; --purejaxrl / --competitor-python)", file=sys.stderr)
         result["purejaxrl"] = None
     result["bolt_overhead"] = 1.0 - bolt["steps_per_s"] / ours["steps_per_s"]
+    result["round_bolt_overheads"] = round_overheads(result)
     if result["purejaxrl"]:
         result["speedup_vs_purejaxrl"] = ours["steps_per_s"] / result["purejaxrl"]["steps_per_s"]
     return result
+
+
+def round_overheads(result: dict) -> list[float]:
+    """The bolt's overhead per round, ``1 - t_bare / t_bolted`` (the bolted run follows the bare
+    one in each round), from the runs' stored times."""
+    bare, bolted = result["ours"]["timing"]["times"], result["ours_bolt"]["timing"]["times"]
+    return [1.0 - o / b for o, b in zip(bare, bolted, strict=True)]
 
 
 def markdown(result: dict) -> str:
@@ -262,6 +270,9 @@ def markdown(result: dict) -> str:
            f"{np.median(rounds):.2f}x, {min(rounds):.2f}-{max(rounds):.2f}x over {len(rounds)}"]
           if rounds else []),
         f"- bolt overhead: {100 * ov:.1f}% (goal <= 10%: {'met' if ov <= 0.10 else 'not met'})",
+        *([f"- bolt overhead per round (the bolted run after the bare one): median "
+           f"{100 * np.median(per):.1f}%, {100 * min(per):.1f}% to {100 * max(per):.1f}%"]
+          if (per := result.get("round_bolt_overheads")) else []),
     ]
     mode = "quick, 1e5 steps" if result["quick"] else "1e6 steps"
     return "\n".join([

@@ -256,6 +256,17 @@ def test_goal_entries_from_figures():
     g = {g["id"]: g for g in common.goals_for("ppo_throughput", ppo)}["ppo_vs_purejaxrl"]
     assert g["met"] is True and "1.33x" in g["figure"] and "per round 1.30x (1.25-1.40x)" in g[
         "figure"]
+    ppo["round_bolt_overheads"] = [0.02, -0.01, 0.05]
+    g = {g["id"]: g for g in common.goals_for("ppo_throughput", ppo)}["bolt_overhead"]
+    assert g["met"] is True and "per round 2.0% (-1.0% to 5.0%)" in g["figure"]
+
+
+def test_ppo_throughput_round_overheads_pair_the_runs_of_a_round():
+    from benchmarks.ppo_throughput import round_overheads
+
+    r = {"ours": {"timing": {"times": [10.0, 12.0]}},
+         "ours_bolt": {"timing": {"times": [11.0, 12.0]}}}
+    assert round_overheads(r) == pytest.approx([1 - 10 / 11, 0.0])
 
 
 def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
