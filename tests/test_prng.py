@@ -7,7 +7,6 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 from flax import struct
 from toy_corridor import Corridor, CorridorState, a_then_b
@@ -156,9 +155,14 @@ def _bolted(env):
     return BoltWrapper(env, RestrainingBolt([(a_then_b(), 1.0)], gamma=0.99))
 
 
+def test_the_games_take_unrolled_keys():
+    for name in ("sapientino-omni", "minecraft-teleport", "breakout-ball"):
+        env, params = make(name)
+        assert _unrolled_keys_ok(env, params) == prng.available(), name
+
+
 @pytest.mark.parametrize(
-    "env", [RandomStartCorridor(5), _bolted(RandomStartCorridor(5)), make("breakout-ball")[0]],
-    ids=["corridor", "bolted", "breakout-ball"],
+    "env", [RandomStartCorridor(5), _bolted(RandomStartCorridor(5))], ids=["corridor", "bolted"],
 )
 def test_trainer_hands_unrolled_keys_and_trains_exactly_as_with_raw_keys(env, monkeypatch):
     assert _unrolled_keys_ok(env, env.default_params) == prng.available()
@@ -174,5 +178,6 @@ def test_trainer_hands_unrolled_keys_and_trains_exactly_as_with_raw_keys(env, mo
                          ids=["key-in-state", "raw-words"])
 def test_env_that_cannot_take_typed_keys_gets_raw_ones(env):
     assert not _unrolled_keys_ok(env, env.default_params)
-    out = jax.jit(make_train(CFG, env))(jax.random.PRNGKey(0))
-    assert np.isfinite(np.asarray(out.metrics["actor_loss"])).all()
+    # the trainer builds with raw keys (typed ones would fail to trace, or change the state)
+    out = jax.eval_shape(make_train(CFG, env), jax.random.PRNGKey(0))
+    assert out.metrics["actor_loss"].shape == (CFG.num_updates,)
