@@ -7,9 +7,9 @@ loop's overhead costs more than the hash itself. :data:`UNROLLED_THREEFRY` is a 
 implementation (``jax.extend.random.define_prng_impl``) with the same key layout
 (``uint32[2]``) and the same ``split``, ``fold_in`` and ``random_bits`` as JAX's
 ``threefry2x32`` in its default partitionable mode, with the twenty rounds written out in
-``jnp``: every draw gives the same bits, the program has no loop. The trainer hands such keys
-to the env (:func:`rbil_jax.ppo.make_train`); ``tests/test_prng.py`` checks the bits against
-JAX's.
+``jnp``: every draw gives the same bits, the program has no loop. The trainer draws its
+update's noise, env keys and permutations with such keys and hands them to the env
+(:func:`rbil_jax.ppo.make_train`); ``tests/test_prng.py`` checks the bits against JAX's.
 
 It is used only where :func:`available` (``jax_threefry_partitionable`` is on, JAX's default),
 as the draws of the other mode are laid out differently.
