@@ -35,16 +35,17 @@ _LAZY: dict[str, str] = {
     # environments
     "make": "rbil_jax.envs.base",
     "registered_envs": "rbil_jax.envs.base",
+    "LogWrapper": "rbil_jax.envs.wrappers",
     # bolt and PPO
     "RestrainingBolt": "rbil_jax.bolt",
     "BoltWrapper": "rbil_jax.bolt",
-    "PPOConfig": "rbil_jax.ppo",
-    "make_train": "rbil_jax.ppo",
-    "evaluate": "rbil_jax.ppo",
-    "PRESETS": "rbil_jax.ppo",
+    "PPOConfig": "rbil_jax.learners.ppo",
+    "make_train": "rbil_jax.learners.ppo",
+    "PRESETS": "rbil_jax.learners.presets",
     # pipeline
-    "imitate": "rbil_jax.imitation",
-    "ImitationConfig": "rbil_jax.imitation",
+    "imitate": "rbil_jax.pipeline.run",
+    "ImitationConfig": "rbil_jax.pipeline.config",
+    "evaluate": "rbil_jax.pipeline.rollout",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

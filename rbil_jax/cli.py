@@ -2,12 +2,14 @@
 
 Subcommands:
 
-- ``rbil run sapientino|minecraft|breakout [--out DIR] [--seed N] [--algorithm ...]
-  [--oracle ...] [--prefixes/--no-prefixes] [--task NAME] [--quick] [--resume]
-  [--traces FILE] [--dfa FILE]``: the whole imitation pipeline (see :mod:`rbil_jax.imitation`);
-- ``rbil learn TRACES.json [--algorithm ...] [--out FILE]``: learn a DFA from a trace file;
-- ``rbil compile FORMULA --fluents a,b,c [--ldlf] [--dot FILE] [--json FILE]``;
-- ``rbil show DFA.json``.
+- ``rbil run GAME [--out DIR] [--seed N] [--task NAME] [--algorithm ...] [--oracle ...]
+  [--passive ...] [--trace-stop ...] [--prefixes | --no-prefixes] [--learner grid|continuous]
+  [--episodes N] [--quick] [--resume] [--traces FILE] [--dfa FILE]``: the whole imitation
+  pipeline (:mod:`rbil_jax.pipeline`);
+- ``rbil learn TRACES.json [--algorithm ...] [--oracle ...] [--passive ...] [--out FILE]``:
+  learn a DFA from a trace file;
+- ``rbil compile FORMULA --fluents a,b,c [--ldlf] [--dot FILE] [--json FILE] [--trace T]``;
+- ``rbil show DFA.json [--dot]``.
 
 Errors from bad input print one clear line and exit with code 2, writing nothing.
 """
@@ -92,7 +94,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from rbil_jax.automata.dfa import DFA
     from rbil_jax.automata.traces import TraceSet
-    from rbil_jax.imitation import ImitationConfig, imitate
+    from rbil_jax.pipeline import ImitationConfig, imitate
+    from rbil_jax.pipeline.run import check_resume
+    from rbil_jax.pipeline.stages import check_fluents, true_task
 
     options = {"seed": args.seed, "quick": args.quick}
     for name in ("algorithm", "oracle", "passive", "trace_stop", "learner"):
@@ -113,21 +117,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         if args.resume and not (out / "config.json").exists():
             raise UsageError(f"--resume: {out} holds no run to resume")
-        from rbil_jax.imitation import _check_fluents, _check_resume, true_task
-
         _, true_dfa = true_task(cfg)
         if traces is not None:
-            _check_fluents("traces", traces.fluents, true_dfa.fluents)
+            check_fluents("traces", traces.fluents, true_dfa.fluents)
         if dfa is not None:
-            _check_fluents("DFA", dfa.fluents, true_dfa.fluents)
+            check_fluents("DFA", dfa.fluents, true_dfa.fluents)
         if out.exists():
-            _check_resume(out, cfg, args.resume)
+            check_resume(out, cfg, args.resume)
     except ValueError as e:
         raise UsageError(str(e)) from e
-    report = imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
-                     learned_dfa=dfa)
+    imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
+            learned_dfa=dfa)
     print(f"wrote {out}/report.json")
-    return 0 if report.data["learner"]["success_rate"] is not None else 1
+    return 0
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
@@ -158,15 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Imitation learning over heterogeneous agents with restraining bolts.",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    from rbil_jax.imitation import (
-        ALGORITHMS,
-        GAMES,
+    from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
+    from rbil_jax.pipeline.config import (
         LEARNERS,
         LEARNING_DEFAULTS,
-        ORACLES,
         TRACE_STOPS,
         ImitationConfig,
     )
+    from rbil_jax.pipeline.games import GAMES
 
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
     r.add_argument("game", choices=sorted(GAMES))
@@ -183,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--oracle", choices=ORACLES,
                    help="L*'s oracle (with --algorithm lstar; default "
                    f"{LEARNING_DEFAULTS['oracle']}, the paper's; {per_game})")
-    r.add_argument("--passive", choices=("rpni", "edsm", "sat"),
+    r.add_argument("--passive", choices=PASSIVE,
                    help=f"the passive model behind --oracle hybrid (default {defaults.passive})")
     r.add_argument("--trace-stop", dest="trace_stop", choices=TRACE_STOPS,
                    help="where collected episodes stop: at the goal (accept), at the goal with "
@@ -209,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     le.add_argument("traces")
     le.add_argument("--algorithm", choices=ALGORITHMS, default="rpni")
     le.add_argument("--oracle", choices=ORACLES, default="open")
-    le.add_argument("--passive", choices=("rpni", "edsm", "sat"), default="rpni")
+    le.add_argument("--passive", choices=PASSIVE, default="rpni")
     le.add_argument("--out", help="write the learned DFA JSON here")
     le.set_defaults(func=cmd_learn)
 

@@ -35,8 +35,30 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2) -> Path:
-    """Atomically write ``obj`` as JSON (numpy scalars and arrays converted)."""
-    return atomic_write_text(path, json.dumps(obj, indent=indent, default=_json_default) + "\n")
+    """Atomically write ``obj`` as strict JSON: numpy scalars and arrays converted, and every
+    non-finite float (NaN, infinity: a figure that is undefined) written as ``null``."""
+    text = json.dumps(strict(obj), indent=indent, default=_json_default, allow_nan=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def strict(obj: Any) -> Any:
+    """``obj`` with numpy values as Python ones and non-finite floats as ``None``, so that it
+    serialises as strict JSON (RFC 8259 has no NaN or Infinity)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _json_default(o: Any) -> Any:
@@ -62,3 +84,35 @@ def read_json(path: str | os.PathLike) -> Any:
         raise ValueError(f"cannot read {str(path)!r}: {e.strerror or e}") from e
     except json.JSONDecodeError as e:
         raise ValueError(f"{str(path)!r} is not valid JSON: {e}") from e
+
+
+def save_checkpoint(path: str | os.PathLike, tree: Any) -> Path:
+    """Write the pytree ``tree`` (e.g. a trainer's ``RunnerState``) as flax msgpack,
+    atomically; returns the path."""
+    import jax
+    from flax import serialization
+
+    return atomic_write_bytes(path, serialization.to_bytes(jax.device_get(tree)))
+
+
+def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
+    """Read a checkpoint written by :func:`save_checkpoint` into the structure of ``template``
+    (e.g. ``trainer.init(any_key)``), as jax arrays.
+
+    Raises:
+      ValueError: an unreadable file or a checkpoint that does not match the template.
+    """
+    import jax
+    import jax.numpy as jnp
+    from flax import serialization
+
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as e:
+        raise ValueError(f"cannot read checkpoint {str(path)!r}: {e}") from e
+    try:
+        restored = serialization.from_bytes(template, data)
+    except Exception as e:  # noqa: BLE001 - msgpack/structure errors vary
+        raise ValueError(f"checkpoint {str(path)!r} does not match this run: {e}") from e
+    return jax.tree.map(jnp.asarray, restored)

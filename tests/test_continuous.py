@@ -379,8 +379,21 @@ def test_bolted_continuous_env_under_jit_and_vmap():
 # ------------------------------------------------------------------------------ brax PPO
 
 
+def evaluate_continuous(policy, dfa, env=None, n_episodes=64, seed=0, deterministic=True):
+    """The pipeline's evaluation of a brax policy (a ContinuousResult or ``policy(obs, key)``
+    on ``env``), also judged by the bolt's own DFA (``success_rate_bolt``)."""
+    from rbil_jax.learners.brax_ppo import BraxAsEnv, ContinuousResult, brax_actor
+    from rbil_jax.pipeline.rollout import evaluate
+
+    env = policy.eval_env if env is None and isinstance(policy, ContinuousResult) else env
+    view = BraxAsEnv(env)
+    return evaluate(view, view.default_params, brax_actor(policy, deterministic),
+                    jax.random.PRNGKey(seed), n_episodes, dfa,
+                    {"bolt": env.bolt.goals[0][0]})
+
+
 def test_brax_ppo_smoke_run_and_true_dfa_evaluation():
-    from rbil_jax.continuous_train import PRESETS_BRAX, evaluate_continuous, train_continuous
+    from rbil_jax.learners.brax_ppo import PRESETS_BRAX, train_continuous
 
     res = train_continuous(RGB, "smoke", seed=0)
     assert res.steps >= PRESETS_BRAX["smoke"]["num_timesteps"]
@@ -391,8 +404,8 @@ def test_brax_ppo_smoke_run_and_true_dfa_evaluation():
     chex.assert_shape(a, (3,))
     assert bool(jnp.all(jnp.abs(a) <= 1.0))
     ev = evaluate_continuous(res, RGB, n_episodes=64, seed=1)
-    assert 0.0 <= ev["success_rate"] <= 1.0 and 1.0 <= ev["mean_steps"] <= 200.0
-    assert ev["n_episodes"] == 64
+    assert 0.0 <= ev["success_rate"] <= 1.0 and 1.0 <= ev["mean_length"] <= 200.0
+    assert ev["episodes"] == 64
     with pytest.raises(ValueError, match="unknown preset"):
         train_continuous(RGB, "nope")
     with pytest.raises(ValueError, match="unknown brax PPO option"):
@@ -401,7 +414,7 @@ def test_brax_ppo_smoke_run_and_true_dfa_evaluation():
 
 def test_evaluation_judges_by_the_true_dfa():
     """A scripted policy that beeps red, green, blue succeeds; one that beeps blank fails."""
-    from rbil_jax.continuous_train import evaluate_continuous, make_bolted_env
+    from rbil_jax.learners.brax_ppo import make_bolted_env
 
     env = make_bolted_env(RGB, {"horizon": 40})
 
@@ -427,16 +440,14 @@ def test_evaluation_judges_by_the_true_dfa():
         return jnp.stack([accel, jnp.clip(err / (math.pi / 4), -1, 1), 2.0 * in_cell - 1.0])
 
     ev = evaluate_continuous(waypoints, RGB, env=env, n_episodes=3)
-    assert ev["success_rate"] == 1.0 and ev["bolt_accept_rate"] == 1.0
-    assert 5 < ev["mean_steps"] < 40
+    assert ev["success_rate"] == 1.0 and ev["success_rate_bolt"] == 1.0
+    assert 5 < ev["mean_length"] < 40
 
     def beep_always(obs, key):
         return act(beep=1.0)
 
     ev = evaluate_continuous(beep_always, RGB, env=env, n_episodes=4)
-    assert ev["success_rate"] == 0.0 and ev["mean_steps"] == 1.0  # bad beep at the start
-    with pytest.raises(ValueError, match="needs env"):
-        evaluate_continuous(beep_always, RGB)
+    assert ev["success_rate"] == 0.0 and ev["mean_length"] == 1.0  # bad beep at the start
 
 
 def test_random_start_covers_the_plane():
@@ -450,15 +461,15 @@ def test_random_start_covers_the_plane():
 
 
 def test_sampled_evaluation_needs_a_result_and_plays_other_episodes():
-    from rbil_jax.continuous_train import evaluate_continuous, train_continuous
+    from rbil_jax.learners.brax_ppo import brax_actor, train_continuous
 
     res = train_continuous(RGB, "smoke", seed=0)
     with pytest.raises(ValueError, match="needs a ContinuousResult"):
-        evaluate_continuous(res.policy, RGB, env=res.eval_env, deterministic=False)
+        brax_actor(res.policy, deterministic=False)
     det = evaluate_continuous(res, RGB, n_episodes=32, seed=1)
     smp = evaluate_continuous(res, RGB, n_episodes=32, seed=1, deterministic=False)
-    assert 0.0 <= smp["success_rate"] <= 1.0 and smp["n_episodes"] == 32
-    assert det["n_episodes"] == 32
+    assert 0.0 <= smp["success_rate"] <= 1.0 and smp["episodes"] == 32
+    assert det["episodes"] == 32
     # the result keeps the preset it ran (JSON-able: tuples as lists)
     assert res.config["hidden"] == [16, 16] and res.config["num_timesteps"] == 2_000
 
@@ -466,7 +477,7 @@ def test_sampled_evaluation_needs_a_result_and_plays_other_episodes():
 def test_the_rgb_preset_pays_the_pipeline_rewards():
     """The rgb preset's bolt: goal reward 30 and progress shaping (with goal reward 1 and the
     invariant shaping brax PPO learned never to beep: measured, RESULTS.md)."""
-    from rbil_jax.continuous_train import PRESETS_BRAX, make_bolted_env
+    from rbil_jax.learners.brax_ppo import PRESETS_BRAX, make_bolted_env
 
     cfg = PRESETS_BRAX["rgb"]
     assert cfg["goal_reward"] == 30.0 and cfg["shaping"] == "progress"
@@ -477,23 +488,23 @@ def test_the_rgb_preset_pays_the_pipeline_rewards():
 
 
 def test_pipeline_with_the_continuous_learner(tmp_path):
-    from rbil_jax.imitation import imitate
+    from rbil_jax.pipeline import imitate
 
     rep = imitate("sapientino", {"quick": True, "learner": "continuous"}, out_dir=tmp_path)
     lr = rep["learner"]
     assert lr["env"] == "sapientino-continuous" and lr["judged_by"] == "true DFA"
     for k in ("success_rate", "success_rate_greedy", "success_rate_learned_dfa"):
         assert 0.0 <= lr[k] <= 1.0
-    assert lr["evaluation"]["n_episodes"] == rep["config"]["eval_episodes"]
+    assert lr["evaluation"]["episodes"] == rep["config"]["eval_episodes"]
     assert lr["curve"]["env_steps"] and lr["env_steps"] >= lr["curve"]["env_steps"][0]
     names = {"red", "green", "blue", "bad_beep"}
-    assert all(set(step.split("-")) <= names for step in lr["deterministic_episode"])
+    assert all(set(step.split("-")) <= names for step in lr["greedy_episode"])
     for name in ("report.json", "learner.gif", "curves.png", "learned_dfa.json"):
         assert (tmp_path / name).exists(), name
 
 
 def test_dfa_head_networks_select_the_output_layer_by_the_trailing_one_hot():
-    from rbil_jax.continuous_train import make_dfa_head_networks
+    from rbil_jax.learners.brax_ppo import make_dfa_head_networks
 
     nets = make_dfa_head_networks((8,), 3, hidden=(16,), n_heads=3)
     p = nets.policy_network.init(KEY)
@@ -514,11 +525,10 @@ def test_dfa_head_networks_select_the_output_layer_by_the_trailing_one_hot():
 
 
 def test_deterministic_episode_lists_the_beeped_fluents_in_order():
-    from rbil_jax.continuous_train import ContinuousResult, make_bolted_env
-    from rbil_jax.imitation import deterministic_episode
+    from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, make_bolted_env
+    from rbil_jax.pipeline.rollout import episode_fluents
 
-    env = make_bolted_env(RGB, {"start_x": 6.5, "start_y": 1.5})  # on the red cell (6, 1)
+    env = BraxAsEnv(make_bolted_env(RGB, {"start_x": 6.5, "start_y": 1.5}))  # on red (6, 1)
     beep = jax.jit(lambda obs, key: jnp.array([0.0, 0.0, 1.0]))  # beep, do not move
-    res = ContinuousResult(beep, None, None, env, env, {}, [], 0, 0.0)
     # one beep on red, then disarmed (no second beep on the same visit); ends at the horizon
-    assert deterministic_episode(res) == ["red"]
+    assert episode_fluents(env, env.default_params, brax_actor(beep), KEY) == ["red"]

@@ -1,5 +1,6 @@
-"""Tests of PPO: config validation, learning the toy bolt task (jit and vmap over seeds),
-determinism, checkpoint/resume, 1 vs 2 devices, NaN detection, the progress callback."""
+"""Tests of PPO (rbil_jax.learners.ppo): config validation, learning the toy bolt task (jit and
+vmap over seeds), determinism, checkpoint/resume, 1 vs 2 devices, NaN detection, the progress
+callback."""
 
 from __future__ import annotations
 
@@ -17,16 +18,22 @@ import pytest
 from toy_corridor import Corridor, a_then_b
 
 from rbil_jax.bolt import BoltWrapper, RestrainingBolt
-from rbil_jax.ppo import (
-    PRESETS,
+from rbil_jax.io import load_checkpoint, save_checkpoint
+from rbil_jax.learners.networks import Network, make_network
+from rbil_jax.learners.novelty import Novelty, simhash
+from rbil_jax.learners.ppo import (
+    Polish,
     PPOConfig,
-    _permutation,
+    actor,
     check_finite,
-    evaluate,
-    load_checkpoint,
+    lr_schedule,
     make_train,
-    save_checkpoint,
+    permutation,
+    restart_adam,
+    run_updates,
 )
+from rbil_jax.learners.presets import PRESETS
+from rbil_jax.pipeline.rollout import evaluate as rollout_evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY0 = jax.random.PRNGKey(0)
@@ -41,10 +48,24 @@ def toy_env():
     return BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)], gamma=GAMMA))
 
 
+def train_fn(config, env, params=None):
+    """The jitted ``train(key)`` of ``config`` on ``env``."""
+    return jax.jit(make_train(config, env, params).train)
+
+
+def evaluate(env, params, policy_params, config, key, num_episodes, judge, greedy=True,
+             also_judge=None):
+    """The pipeline's evaluation of a PPO policy (``greedy`` argmax, else sampled)."""
+    net = make_network(config.network, env.num_actions, env)
+    return rollout_evaluate(env, params or env.default_params,
+                            actor(net, policy_params, greedy), key, num_episodes, judge,
+                            also_judge)
+
+
 @pytest.fixture(scope="module")
 def toy_train():
     env = toy_env()
-    return env, jax.jit(make_train(TOY, env, env.default_params))
+    return env, train_fn(TOY, env, env.default_params)
 
 
 @pytest.fixture(scope="module")
@@ -65,29 +86,38 @@ def toy_result(toy_train):
         (dict(lr=-1.0), "lr"),
         (dict(lr=float("nan")), "lr"),
         (dict(gamma=1.5), "gamma"),
-        (dict(activation="sigmoidish"), "activation"),
-        (dict(hidden_sizes=(64, 0)), "hidden_sizes"),
         (dict(clip_eps=0.0), "clip_eps"),
         (dict(ent_coef=-0.1), "ent_coef"),
         (dict(uniform_coef=-0.1), "uniform_coef"),
-        (dict(polish_share=-0.1), "polish_share"),
-        (dict(polish_share=1.0), "polish_share"),
-        (dict(polish_share=0.2, polish_lr=0.0), "polish_lr"),
-        (dict(polish_share=0.2, polish_reg_scale=-1.0), "polish_reg_scale"),
-        (dict(novelty_coef=-1.0), "novelty_coef"),
-        (dict(novelty_coef=float("inf")), "novelty_coef"),
-        (dict(novelty_bits=0), "novelty_bits"),
-        (dict(novelty_bits=25), "novelty_bits"),
-        (dict(candidates=0), "candidates"),
-        (dict(candidates=2.0), "candidates"),
-        (dict(candidates=2, candidate_share=0.0), "candidate_share"),
-        (dict(candidates=2, candidate_share=1.5), "candidate_share"),
-        (dict(select_by="entropy"), "select_by"),
+        (dict(network=(64, 64)), "network must be a Network"),
+        (dict(polish=0.2), "polish must be a Polish or None"),
+        (dict(novelty=4.0), "novelty must be a Novelty or None"),
     ],
 )
 def test_config_validation(changes, match):
     with pytest.raises(ValueError, match=match):
         PPOConfig(**changes)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Network(activation="sigmoidish"), "activation"),
+        (lambda: Network(hidden_sizes=(64, 0)), "hidden_sizes"),
+        (lambda: Network(hidden_sizes=()), "hidden_sizes"),
+        (lambda: Polish(share=0.0), "share"),
+        (lambda: Polish(share=1.0), "share"),
+        (lambda: Polish(share=0.2, lr=0.0), "lr"),
+        (lambda: Polish(share=0.2, reg_scale=-1.0), "reg_scale"),
+        (lambda: Novelty(coef=0.0), "coef"),
+        (lambda: Novelty(coef=float("inf")), "coef"),
+        (lambda: Novelty(coef=1.0, bits=0), "bits"),
+        (lambda: Novelty(coef=1.0, bits=25), "bits"),
+    ],
+)
+def test_piece_validation(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
 
 
 def test_config_derived_sizes_and_presets():
@@ -99,13 +129,8 @@ def test_config_derived_sizes_and_presets():
     assert all(isinstance(p, PPOConfig) for p in PRESETS.values())
     with pytest.raises(ValueError, match="PPOConfig"):
         make_train({"num_envs": 4}, toy_env())
-    assert (c.candidate_updates, c.env_steps) == (0, 39 * 256)
-    c3 = c.replace(candidates=3, candidate_share=0.25, polish_share=0.9)
-    # round(0.25 * 39) = 10 updates, but only 39 - 35 = 4 come before the polish phase
-    assert (c3.polish_updates, c3.candidate_updates) == (35, 4)
-    assert c3.env_steps == (39 + 2 * 4) * 256
-    c3 = c.replace(candidates=3, candidate_share=0.01)
-    assert c3.candidate_updates == 1
+    assert (c.polish_updates, c.env_steps) == (0, 39 * 256)
+    assert c.replace(polish=Polish(share=0.9)).polish_updates == 35
 
 
 # ------------------------------------------------------------------------------ network options
@@ -129,52 +154,35 @@ def test_uniform_coef_keeps_rare_actions_alive():
     assert abs(float(g_entropy[2])) < 1e-4
     # and in PPO: the coefficient changes the update, and 0 leaves the baseline loss unchanged
     env = toy_env()
-    base = jax.jit(make_train(TOY.replace(total_timesteps=16 * 16 * 2), env))(KEY0)
-    more = jax.jit(make_train(TOY.replace(total_timesteps=16 * 16 * 2, uniform_coef=0.5), env))(
-        KEY0)
+    base = train_fn(TOY.replace(total_timesteps=16 * 16 * 2), env)(KEY0)
+    more = train_fn(TOY.replace(total_timesteps=16 * 16 * 2, uniform_coef=0.5), env)(KEY0)
     diff = optax.tree.norm(jax.tree.map(lambda a, b: a - b, base.params, more.params))
     assert float(diff) > 1e-4
-
-
-def test_anneal_reg_decays_the_entropy_bonus_and_uniform_term():
-    """With a strong entropy bonus and uniform term the toy policy stays near uniform; with
-    ``anneal_reg`` both decay to 0 and the policy ends sharper. Before any decay (the first
-    gradient steps) the two runs are the same."""
-    env = toy_env()
-    strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3)
-    kept = jax.jit(make_train(strong, env))(KEY0).metrics["entropy"]
-    decayed = jax.jit(make_train(strong.replace(anneal_reg=True), env))(KEY0).metrics["entropy"]
-    np.testing.assert_allclose(kept[0], decayed[0], rtol=1e-2)
-    assert float(decayed[-1]) < float(kept[-1]) - 0.2, (kept[-1], decayed[-1])
 
 
 def test_polish_schedule_restarts_the_learning_rate():
     """The learning rate anneals to 0 at the polishing phase's first gradient step, then
     restarts at ``polish_lr`` and anneals to 0 at the run's end; without a phase it is the
     plain linear schedule."""
-    from rbil_jax.ppo import _lr_schedule
-
     c = PPOConfig(num_envs=4, num_steps=4, total_timesteps=160, update_epochs=1,
-                  num_minibatches=1, lr=1e-3, polish_share=0.3, polish_lr=4e-4)
+                  num_minibatches=1, lr=1e-3, polish=Polish(share=0.3, lr=4e-4))
     assert (c.num_updates, c.polish_updates) == (10, 3)
     # at least one update, never the whole run; none in a run of one update
-    assert c.replace(polish_share=0.01).polish_updates == 1
-    assert c.replace(polish_share=0.99).polish_updates == 9
+    assert c.replace(polish=Polish(share=0.01)).polish_updates == 1
+    assert c.replace(polish=Polish(share=0.99)).polish_updates == 9
     assert c.replace(total_timesteps=16).polish_updates == 0
-    f = _lr_schedule(c, 7, 10)
+    f = lr_schedule(c)
     got = [float(f(i)) for i in range(11)]
     np.testing.assert_allclose(got[:7], [1e-3 * (1 - i / 7) for i in range(7)], rtol=1e-5)
     np.testing.assert_allclose(got[7:], [4e-4, 4e-4 * 2 / 3, 4e-4 / 3, 0.0], atol=1e-9)
-    plain = _lr_schedule(c.replace(polish_share=0.0), 10, 10)
+    plain = lr_schedule(c.replace(polish=None))
     np.testing.assert_allclose(float(plain(5)), 0.5e-3, rtol=1e-5)
-    fixed = _lr_schedule(c.replace(anneal_lr=False), 7, 10)
+    fixed = lr_schedule(c.replace(anneal_lr=False))
     assert (float(fixed(6)), float(fixed(7))) == pytest.approx((1e-3, 4e-4))
 
 
 def test_restart_adam_zeroes_the_moments_only_where_asked():
     import optax
-
-    from rbil_jax.ppo import _restart_adam
 
     tx = optax.chain(optax.clip_by_global_norm(0.5),
                      optax.adam(optax.linear_schedule(1e-3, 0.0, 100), eps=1e-5))
@@ -182,8 +190,8 @@ def test_restart_adam_zeroes_the_moments_only_where_asked():
     st = tx.init(p)
     for _ in range(3):
         _, st = tx.update({"w": jnp.ones(3)}, st, p)
-    kept = _restart_adam(st, jnp.bool_(False))
-    fresh = _restart_adam(st, jnp.bool_(True))
+    kept = restart_adam(st, jnp.bool_(False))
+    fresh = restart_adam(st, jnp.bool_(True))
     for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(st), strict=True):
         np.testing.assert_array_equal(a, b)
     adam, sched = fresh[1]
@@ -194,13 +202,13 @@ def test_restart_adam_zeroes_the_moments_only_where_asked():
 
 def test_polish_phase_sharpens_the_policy():
     """With a strong entropy bonus and uniform term, a polishing phase with
-    ``polish_reg_scale=0`` ends with a lower entropy than the same run without it; until the
+    ``Polish.reg_scale=0`` ends with a lower entropy than the same run without it; until the
     phase starts the regularisation is the same (both runs' first update matches)."""
     env = toy_env()
     strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3, anneal_lr=False)
-    kept = jax.jit(make_train(strong, env))(KEY0).metrics["entropy"]
-    polish = strong.replace(polish_share=0.5, polish_reg_scale=0.0, polish_lr=strong.lr)
-    polished = jax.jit(make_train(polish, env))(KEY0).metrics["entropy"]
+    kept = train_fn(strong, env)(KEY0).metrics["entropy"]
+    polish = strong.replace(polish=Polish(share=0.5, lr=strong.lr, reg_scale=0.0))
+    polished = train_fn(polish, env)(KEY0).metrics["entropy"]
     np.testing.assert_allclose(kept[:15], polished[:15], rtol=1e-5)
     assert float(polished[-1]) < float(kept[-1]) - 0.2, (kept[-1], polished[-1])
 
@@ -208,8 +216,6 @@ def test_polish_phase_sharpens_the_policy():
 def test_simhash_buckets():
     """SimHash buckets lie in ``[0, 2**bits)``, are the same for the same observation (a fixed
     key, with and without jit) and tell one-hot observations apart."""
-    from rbil_jax.ppo import simhash
-
     bucket = simhash(16, 12)
     eye = jnp.eye(16, dtype=jnp.float32)
     b = np.asarray(bucket(eye))
@@ -220,19 +226,20 @@ def test_simhash_buckets():
     np.testing.assert_array_equal(np.asarray(simhash(16, 12)(eye[::-1])), b[::-1])
 
 
-NOVEL = TOY.replace(novelty_bits=12)
+def novel(coef: float) -> PPOConfig:
+    return TOY.replace(novelty=Novelty(coef=coef, bits=12))
 
 
 def test_novelty_bonus_counts_every_step_and_is_not_logged():
-    """With ``novelty_coef`` every env step adds one visit to the run's counts; the bonus
+    """With a novelty bonus every env step adds one visit to the run's counts; the bonus
     (``metrics["novelty_bonus"]``, in ``(0, coef]``) decays as the counts grow; it is paid into
     the training reward but not the logged return: the first update (before any gradient step,
     so the same actions) logs the same returns as the run without it, on a bare env (no
     ``unshaped_reward`` in its info) and through a bolt. Off, the counts are one unused cell
     and the bonus is 0."""
     for env in (Corridor(8), toy_env()):
-        on = jax.jit(make_train(NOVEL.replace(novelty_coef=0.5), env))(KEY0)
-        off = jax.jit(make_train(NOVEL, env))(KEY0)
+        on = train_fn(novel(0.5), env)(KEY0)
+        off = train_fn(TOY, env)(KEY0)
         counts = np.asarray(on.runner_state.counts)
         assert counts.shape == (2**12,) and int(counts.sum()) == TOY.num_updates * TOY.batch_size
         bonus = np.asarray(on.metrics["novelty_bonus"])
@@ -248,13 +255,11 @@ def test_novelty_bonus_drives_the_policy_to_rarely_seen_states():
     """On a rewardless 16-cell corridor (every episode starts at the left end), the bonus
     makes the policy visit the far end: the last quarter of the cells gets at least twice
     the visits it gets with a negligible coefficient (which keeps the same counts)."""
-    from rbil_jax.ppo import simhash
-
     env = Corridor(16)
     far = np.asarray(simhash(16, 12)(jnp.eye(16, dtype=jnp.float32)))[12:]
     visits = {}
     for coef in (1e-6, 1.0):
-        out = jax.jit(make_train(NOVEL.replace(novelty_coef=coef), env))(KEY0)
+        out = train_fn(novel(coef), env)(KEY0)
         visits[coef] = int(np.asarray(out.runner_state.counts)[far].sum())
     assert visits[1.0] >= 2 * visits[1e-6], visits
 
@@ -270,9 +275,9 @@ def test_bool_observations_are_stored_as_bool_and_train_as_float():
     """A ``bool`` observation stays ``bool`` in the runner (a quarter of the bytes to store
     and gather) and trains exactly as the same observation given as ``float32``; the novelty
     hash reads it too."""
-    cfg = TOY.replace(novelty_coef=0.5, novelty_bits=12)
-    as_bool = jax.jit(make_train(cfg, BoolCorridor(8)))(KEY0)
-    as_float = jax.jit(make_train(cfg, Corridor(8)))(KEY0)
+    cfg = novel(0.5)
+    as_bool = train_fn(cfg, BoolCorridor(8))(KEY0)
+    as_float = train_fn(cfg, Corridor(8))(KEY0)
     chex.assert_type(as_bool.runner_state.obs, bool)
     chex.assert_type(as_float.runner_state.obs, jnp.float32)
     chex.assert_trees_all_equal(as_bool.params, as_float.params)
@@ -280,16 +285,14 @@ def test_bool_observations_are_stored_as_bool_and_train_as_float():
 
 
 def test_dfa_heads_select_the_head_of_the_dfa_state():
-    from rbil_jax.ppo import make_network
-
     env = toy_env()
     q = env.dfa_one_hot_size
     assert q == env.tables.n_states[0]
-    net = make_network(TOY.replace(dfa_heads=True), env.num_actions, env)
+    net = make_network(Network(dfa_heads=True), env.num_actions, env)
     obs0 = env.reset(KEY0)[0]
     obs = jnp.stack([obs0.at[-q:].set(jax.nn.one_hot(i, q)) for i in range(q)])
     p = net.init(KEY0, obs)
-    n = len(TOY.hidden_sizes)
+    n = len(TOY.network.hidden_sizes)
     head, vhead = p["params"][f"Dense_{n}"], p["params"][f"Dense_{2 * n + 1}"]
     assert head["kernel"].shape[-1] == q * env.num_actions and vhead["kernel"].shape[-1] == q
     logits, value = net.apply(p, obs)
@@ -301,19 +304,17 @@ def test_dfa_heads_select_the_head_of_the_dfa_state():
     np.testing.assert_array_equal(changed, np.arange(q) == 1)
     np.testing.assert_allclose(np.asarray(value2 - value), 5.0 * (np.arange(q) == 1), atol=1e-5)
     # it trains (jit) and the evaluation rebuilds the same network from the env
-    cfg = TOY.replace(dfa_heads=True, uniform_coef=0.03)
-    res = jax.jit(make_train(cfg, env))(KEY0)
-    ev = evaluate(env, None, res.params, cfg, KEY0, num_episodes=16)
+    cfg = TOY.replace(network=Network(dfa_heads=True), uniform_coef=0.03)
+    res = train_fn(cfg, env)(KEY0)
+    ev = evaluate(env, None, res.params, cfg, KEY0, num_episodes=16, judge=a_then_b())
     assert np.isfinite(ev["mean_return"])
 
 
 def test_dfa_heads_need_a_bolt():
-    from rbil_jax.ppo import make_network
-
     with pytest.raises(ValueError, match="restraining bolt"):
-        make_network(TOY.replace(dfa_heads=True), 3, Corridor())
+        make_network(Network(dfa_heads=True), 3, Corridor())
     with pytest.raises(ValueError, match="restraining bolt"):
-        make_train(TOY.replace(dfa_heads=True), Corridor())
+        make_train(TOY.replace(network=Network(dfa_heads=True)), Corridor())
 
 
 # ------------------------------------------------------------------------------ learning
@@ -349,15 +350,11 @@ def test_learns_toy_task(toy_train, toy_result):
                      num_episodes=200, judge=eventually_a())
     assert ev3["success_rate"] == ev3["success_rate_same"] == ev["success_rate"]
     assert ev3["success_rate_a"] == alone["success_rate"]
-    with pytest.raises(ValueError, match="also_judge"):
-        evaluate(env, None, toy_result.params, TOY, KEY0, num_episodes=4, judge=a_then_b(),
-                 also_judge={"": a_then_b()})
 
 
 def test_untrained_policy_evaluates_poorly(toy_train):
     env, _ = toy_train
-    train = make_train(TOY, env)
-    runner = train.init(jax.random.PRNGKey(0))
+    runner = make_train(TOY, env).init(jax.random.PRNGKey(0))
     ev = evaluate(env, env.default_params, runner.train_state.params, TOY,
                   jax.random.PRNGKey(5), num_episodes=200, judge=a_then_b(), greedy=False)
     assert ev["success_rate"] < 0.5
@@ -374,7 +371,7 @@ def test_deterministic(toy_train, toy_result):
 
 def test_vmap_over_seeds(toy_train, toy_result):
     env, _ = toy_train
-    train = make_train(TOY, env)
+    train = make_train(TOY, env).train
     keys = jax.numpy.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(7)])
     many = jax.device_get(jax.jit(jax.vmap(train))(keys))
     assert many.metrics["goal_success"].shape == (2, TOY.num_updates)
@@ -392,10 +389,10 @@ REPEATED_VMAP_SCRIPT = textwrap.dedent("""
     sys.path[:0] = [{root!r}, {tests!r}]
     import jax
     from test_ppo import TOY, toy_env
-    from rbil_jax.ppo import make_train
+    from rbil_jax.learners.ppo import make_train
     env = toy_env()
     cfg = TOY.replace(num_envs=64, total_timesteps=64 * 16 * 2)
-    fn = jax.jit(jax.vmap(make_train(cfg, env))).lower(
+    fn = jax.jit(jax.vmap(make_train(cfg, env).train)).lower(
         jax.random.split(jax.random.PRNGKey(0), 4)).compile()
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     for _ in range(6):
@@ -407,7 +404,8 @@ REPEATED_VMAP_SCRIPT = textwrap.dedent("""
 def test_compiled_vmap_over_seeds_can_be_called_again():
     """A compiled ``jit(vmap(train))`` over 4 seeds, called 6 times. With flax's orthogonal
     initialiser (a batched LAPACK QR under vmap) XLA:CPU deadlocked on the second or third call
-    in most runs on this machine; :func:`rbil_jax.ppo.orthogonal` maps the QRs one by one."""
+    in most runs on this machine; :func:`rbil_jax.learners.networks.orthogonal` maps the QRs
+    one by one."""
     script = REPEATED_VMAP_SCRIPT.format(root=str(ROOT), tests=str(ROOT / "tests"))
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           timeout=180, env={**os.environ, "JAX_PLATFORMS": "cpu"})
@@ -419,7 +417,7 @@ def test_compiled_vmap_over_seeds_can_be_called_again():
 def test_orthogonal_init_equals_flax_with_and_without_vmap(shape):
     import flax.linen as nn
 
-    from rbil_jax.ppo import orthogonal
+    from rbil_jax.learners.networks import orthogonal
 
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
     ours = jax.jit(jax.vmap(lambda k: orthogonal(0.5)(k, shape)))(keys)
@@ -437,7 +435,7 @@ def test_orthogonal_init_equals_flax_with_and_without_vmap(shape):
 
 @pytest.mark.parametrize("n", [1, 7, 1000, 8192])
 def test_permutation_is_a_permutation(n):
-    perms = np.stack([np.asarray(jax.jit(_permutation, static_argnums=1)(
+    perms = np.stack([np.asarray(jax.jit(permutation, static_argnums=1)(
         jax.random.PRNGKey(i), n)) for i in range(40)])
     assert perms.dtype == np.int32
     np.testing.assert_array_equal(np.sort(perms, axis=1), np.tile(np.arange(n), (40, 1)))
@@ -455,9 +453,9 @@ def test_checkpoint_resume_equals_uninterrupted(tmp_path):
     env = toy_env()
     cfg = TOY.replace(total_timesteps=TOY.batch_size * 4)
     train = make_train(cfg, env)
-    run2 = jax.jit(train.run, static_argnums=1)
+    run2 = jax.jit(lambda r, n: run_updates(train, r, n), static_argnums=1)
     key = jax.random.PRNGKey(3)
-    whole = jax.jit(train)(key)
+    whole = jax.jit(train.train)(key)
     full, m_full = whole.runner_state, whole.metrics
     half, m_a = run2(train.init(key), 2)
     path = save_checkpoint(tmp_path / "ckpt.msgpack", half)
@@ -484,15 +482,14 @@ TWO_DEVICE_SCRIPT = textwrap.dedent(
     import jax, numpy as np
     from toy_corridor import Corridor, a_then_b
     from rbil_jax.bolt import BoltWrapper, RestrainingBolt
-    from rbil_jax.ppo import PPOConfig, make_train, make_train_seeds
+    from rbil_jax.learners.ppo import PPOConfig, make_train, make_train_seeds
     assert len(jax.devices()) == 2, jax.devices()
     env = BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)], gamma=0.9))
     cfg = PPOConfig(num_envs=8, num_steps=16, total_timesteps=8 * 16 * 3, num_minibatches=2,
                     lr=3e-3, gamma=0.9)
     key = jax.random.PRNGKey(0)
-    one = jax.jit(make_train(cfg, env, devices=jax.devices()[:1]))(key)
-    two_fn = make_train(cfg, env)
-    two = jax.jit(two_fn)(key)
+    one = jax.jit(make_train(cfg, env, devices=jax.devices()[:1]).train)(key)
+    two = jax.jit(make_train(cfg, env).train)(key)
     shards = two.runner_state.obs.sharding
     assert len(shards.device_set) == 2, shards
     for k in ("actor_loss", "value_loss", "entropy", "episode_return"):
@@ -524,7 +521,7 @@ def test_nan_detection_names_the_update():
     env = Corridor()  # a raw env (no bolt) whose rewards are NaN
     params = env.default_params.replace(reward_scale=float("nan"))
     cfg = TOY.replace(total_timesteps=TOY.batch_size * 2)
-    result = jax.jit(make_train(cfg, env, params))(jax.random.PRNGKey(0))
+    result = train_fn(cfg, env, params)(jax.random.PRNGKey(0))
     assert bool(result.metrics["nonfinite"][0])
     with pytest.raises(FloatingPointError, match="update 0"):
         check_finite(result.metrics)
@@ -535,115 +532,10 @@ def test_progress_callback():
     env = toy_env()
     cfg = TOY.replace(total_timesteps=TOY.batch_size * 4)
     train = make_train(cfg, env, callback=lambda u, m: calls.append((u, m)), log_every=2)
-    result = jax.block_until_ready(jax.jit(train)(jax.random.PRNGKey(0)))
+    result = jax.block_until_ready(jax.jit(train.train)(jax.random.PRNGKey(0)))
     jax.effects_barrier()
     assert [u for u, _ in calls] == [2, 4]
     assert calls[-1][1]["env_steps"] == 4 * cfg.batch_size
     assert calls[-1][1]["actor_loss"] == pytest.approx(float(result.metrics["actor_loss"][-1]))
     with pytest.raises(ValueError, match="log_every"):
         make_train(cfg, env, callback=print, log_every=0)
-
-
-# ------------------------------------------------------------------------------ candidates
-
-CAND = TOY.replace(total_timesteps=TOY.batch_size * 8, candidates=3, candidate_share=0.5)
-
-
-def test_select_keeps_the_best_mean_of_the_last_quarter():
-    env = toy_env()
-    train = make_train(CAND, env)
-    runners = train.init_candidates(KEY0)
-    nan = np.nan
-    rows = np.array([
-        [0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.1, 0.3],  # late mean 0.2: early success ignored
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan, 0.6],  # 0.6: a row without episodes is skipped
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5],  # 0.5
-    ], np.float32)
-    picked, best = train.select(runners, {"goal_success": rows})
-    assert int(best) == 1
-    chex.assert_trees_all_equal(picked, jax.tree.map(lambda x: x[1], runners))
-    only_last = np.where(np.arange(24).reshape(3, 8) == 23, 0.0, nan)
-    _, best = jax.jit(train.select)(runners, {"goal_success": only_last})
-    assert int(best) == 2  # the only candidate with a finished episode
-    by_return = make_train(CAND.replace(select_by="episode_return"), env)
-    _, best = by_return.select(runners, {"goal_success": rows, "episode_return": rows[[1, 2, 0]]})
-    assert int(best) == 0
-
-
-def test_candidates_run_keeps_the_best_and_counts_every_step(tmp_path):
-    env = toy_env()
-    train = make_train(CAND, env)
-    result = jax.device_get(jax.jit(train)(KEY0))
-    m = result.metrics
-    n, k, u1, b = CAND.num_updates, CAND.candidates, CAND.candidate_updates, CAND.batch_size
-    assert u1 == 4
-    assert m["goal_success"].shape == (n,) and m["candidate"].shape == (n,)
-    np.testing.assert_array_equal(
-        m["env_steps"], [b * k * (i + 1) for i in range(u1)]
-        + [b * (k * u1 + i + 1) for i in range(n - u1)])
-    assert m["env_steps"][-1] == CAND.env_steps
-    # the same run by hand: every candidate for u1 updates, the best kept, the rest alone
-    runners, first = jax.jit(train.run_candidates, static_argnums=1)(
-        train.init_candidates(KEY0), u1)
-    first = jax.device_get(first)
-    assert first["goal_success"].shape == (k, u1)
-    late = np.nanmean(first["goal_success"][:, -1:], axis=1)
-    best = int(np.argmax(np.nan_to_num(late, nan=-np.inf)))
-    assert set(m["candidate"].tolist()) == {best}
-    for key in ("actor_loss", "episode_return", "goal_success"):
-        np.testing.assert_array_equal(m[key][:u1], first[key][best], err_msg=key)
-    # each candidate is an ordinary learner from its split key
-    _, alone = jax.device_get(jax.jit(make_train(CAND.replace(candidates=1), env).run,
-                                      static_argnums=1)(
-        train.init(jax.random.split(KEY0, k)[2]), 1))
-    np.testing.assert_allclose(first["actor_loss"][2, :1], alone["actor_loss"], rtol=1e-3,
-                               atol=1e-5)
-    # the candidates differ (own init and env batch)
-    assert len({float(x) for x in first["actor_loss"][:, 0]}) == k
-    # the chunked, checkpointed trainer gives the same run, also resumed between its phases
-    from rbil_jax.imitation import train_ppo
-
-    lines = []
-    pp, chunked = train_ppo(env, env.default_params, CAND, KEY0, tmp_path / "c.msgpack",
-                            chunk_updates=3, progress=lines.append)
-    for key in m:
-        np.testing.assert_array_equal(chunked[key], m[key], err_msg=key)
-    chex.assert_trees_all_equal(pp, result.params)
-    assert any(f"kept candidate {best}" in line for line in lines)
-    for calls in (1, 2):  # a crash in the candidate phase, and one right after the pick
-        ck = tmp_path / f"crash{calls}.msgpack"
-        with pytest.raises(_Crash):
-            train_ppo(env, env.default_params, CAND, KEY0, ck, chunk_updates=3,
-                      progress=_crash_after(calls))
-        pp2, resumed = train_ppo(env, env.default_params, CAND, KEY0, ck, chunk_updates=3)
-        for key in m:
-            np.testing.assert_array_equal(resumed[key], m[key], err_msg=f"{key} ({calls})")
-        chex.assert_trees_all_equal(pp2, result.params)
-
-
-class _Crash(RuntimeError):
-    pass
-
-
-def _crash_after(calls: int):
-    """A progress callback that raises on its ``calls``-th call (after that chunk's
-    checkpoint is written)."""
-    seen = []
-
-    def progress(line: str) -> None:
-        seen.append(line)
-        if len(seen) == calls:
-            raise _Crash(line)
-
-    return progress
-
-
-def test_candidates_progress_callback_sees_their_mean():
-    calls = []
-    env = toy_env()
-    train = make_train(CAND, env, callback=lambda u, m: calls.append((u, m)), log_every=2)
-    result = jax.block_until_ready(jax.jit(train)(KEY0))
-    jax.effects_barrier()
-    assert [u for u, _ in calls] == [2, 4, 6, 8]
-    assert calls[1][1]["env_steps"] == 4 * CAND.candidates * CAND.batch_size
-    assert calls[-1][1]["actor_loss"] == pytest.approx(float(result.metrics["actor_loss"][-1]))

@@ -14,7 +14,7 @@ from toy_corridor import Corridor, CorridorState, a_then_b
 import rbil_jax.prng as prng
 from rbil_jax.bolt import BoltWrapper, RestrainingBolt
 from rbil_jax.envs import make
-from rbil_jax.ppo import PPOConfig, _unrolled_keys_ok, make_train
+from rbil_jax.learners.ppo import PPOConfig, _unrolled_keys_ok, make_train
 
 RAW = jax.random.split(jax.random.PRNGKey(7), 6)
 
@@ -166,10 +166,10 @@ def test_the_games_take_unrolled_keys():
 )
 def test_trainer_hands_unrolled_keys_and_trains_exactly_as_with_raw_keys(env, monkeypatch):
     assert _unrolled_keys_ok(env, env.default_params) == prng.available()
-    fast = jax.jit(make_train(CFG, env))(jax.random.PRNGKey(3))
+    fast = jax.jit(make_train(CFG, env).train)(jax.random.PRNGKey(3))
     monkeypatch.setattr(prng, "available", lambda: False)
     assert not _unrolled_keys_ok(env, env.default_params)
-    raw = jax.jit(make_train(CFG, env))(jax.random.PRNGKey(3))
+    raw = jax.jit(make_train(CFG, env).train)(jax.random.PRNGKey(3))
     # every array of the result: params, optimiser state, env states, metrics
     chex.assert_trees_all_equal(jax.tree.leaves(fast), jax.tree.leaves(raw))
 
@@ -179,5 +179,5 @@ def test_trainer_hands_unrolled_keys_and_trains_exactly_as_with_raw_keys(env, mo
 def test_env_that_cannot_take_typed_keys_gets_raw_ones(env):
     assert not _unrolled_keys_ok(env, env.default_params)
     # the trainer builds with raw keys (typed ones would fail to trace, or change the state)
-    out = jax.eval_shape(make_train(CFG, env), jax.random.PRNGKey(0))
+    out = jax.eval_shape(make_train(CFG, env).train, jax.random.PRNGKey(0))
     assert out.metrics["actor_loss"].shape == (CFG.num_updates,)

@@ -1,4 +1,5 @@
-"""The imitation pipeline end to end on tiny budgets, its resume, determinism and CLI errors."""
+"""The imitation pipeline (rbil_jax.pipeline) end to end on tiny budgets: artifacts, resume,
+determinism, the learning defaults and the task's settings."""
 
 from __future__ import annotations
 
@@ -6,8 +7,10 @@ import json
 
 import pytest
 
-import rbil_jax.imitation as im
-from rbil_jax.cli import main
+from rbil_jax.automata.dfa import DFA
+from rbil_jax.automata.traces import TraceSet
+from rbil_jax.envs.base import make
+from rbil_jax.pipeline import ImitationConfig, imitate, stages
 
 
 def strip_timings(data: dict) -> dict:
@@ -26,7 +29,7 @@ def strip_timings(data: dict) -> dict:
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run_a")
-    report = im.imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out)
+    report = imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out)
     return out, report
 
 
@@ -47,8 +50,8 @@ def test_quick_pipeline_writes_every_artifact(quick_run):
     assert 0.0 <= data["learner"]["success_rate"] <= 1.0
     assert data["traces"]["n_positive"] + data["traces"]["n_negative"] > 0
     # the learned DFA is consistent with every trace it was learned from
-    traces = im.TraceSet.load(str(out / "traces.json"))
-    dfa = im.DFA.from_json(str(out / "learned_dfa.json"))
+    traces = TraceSet.load(str(out / "traces.json"))
+    dfa = DFA.from_json(str(out / "learned_dfa.json"))
     assert all(dfa.accepts(list(t)) for t in traces.positive)
     assert not any(dfa.accepts(list(t)) for t in traces.negative)
     assert report["dfa.n_states"] == dfa.n_states
@@ -58,7 +61,7 @@ def test_quick_pipeline_writes_every_artifact(quick_run):
 
 def test_same_seed_same_report(quick_run, tmp_path):
     out, report = quick_run
-    again = im.imitate("sapientino", {"quick": True, "seed": 3}, out_dir=tmp_path / "b",
+    again = imitate("sapientino", {"quick": True, "seed": 3}, out_dir=tmp_path / "b",
                        artifacts=False)
     assert strip_timings(again.data) == strip_timings(report.data)
 
@@ -66,14 +69,14 @@ def test_same_seed_same_report(quick_run, tmp_path):
 def test_resume_after_a_crash_gives_the_same_report(quick_run, tmp_path, monkeypatch):
     _, report = quick_run
     out = tmp_path / "c"
-    real = im.train_learner
+    real = stages.train_learner
 
     def crash(*args, **kwargs):
         raise RuntimeError("simulated crash in the learner stage")
 
-    monkeypatch.setattr(im, "train_learner", crash)
+    monkeypatch.setattr(stages, "train_learner", crash)
     with pytest.raises(RuntimeError, match="simulated crash"):
-        im.imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out, artifacts=False)
+        imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out, artifacts=False)
     assert (out / "traces.json").exists() and (out / "learned_dfa.json").exists()
     assert not (out / "report.json").exists()
     calls = []
@@ -82,79 +85,15 @@ def test_resume_after_a_crash_gives_the_same_report(quick_run, tmp_path, monkeyp
         calls.append(1)
         raise AssertionError("resume must not retrain the expert")
 
-    monkeypatch.setattr(im, "train_learner", real)
-    monkeypatch.setattr(im, "train_expert", no_expert)
-    resumed = im.imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out, resume=True,
+    monkeypatch.setattr(stages, "train_learner", real)
+    monkeypatch.setattr(stages, "train_expert", no_expert)
+    resumed = imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out, resume=True,
                          artifacts=False)
     assert not calls
     assert strip_timings(resumed.data) == strip_timings(report.data)
     # resuming a finished run over another configuration is refused
     with pytest.raises(ValueError, match="another configuration"):
-        im.imitate("sapientino", {"quick": True, "seed": 4}, out_dir=out, resume=True)
-
-
-# ------------------------------------------------------------------------------ CLI errors
-
-
-def run_cli(args, capsys):
-    code = main(args)
-    return code, capsys.readouterr()
-
-
-@pytest.mark.parametrize(
-    "args,message",
-    [
-        (["run", "sapientino", "--task", "nope"], "unknown task 'nope'"),
-        (["run", "breakout", "--learner", "continuous"], "exists for sapientino only"),
-        (["run", "sapientino", "--traces", "missing.json"], "cannot read"),
-        (["learn", "missing.json"], "cannot read"),
-        (["show", "missing.json"], "cannot read"),
-    ],
-)
-def test_cli_bad_input_exits_2_and_writes_nothing(args, message, tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    code, out = run_cli(args + (["--out", "o"] if args[0] == "run" else []), capsys)
-    assert code == 2
-    assert message in out.err
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_cli_unknown_game_and_algorithm_exit_2(capsys):
-    for args in (["run", "chess"], ["run", "sapientino", "--algorithm", "magic"]):
-        with pytest.raises(SystemExit) as e:
-            main(args)
-        assert e.value.code == 2
-
-
-def test_cli_rejects_a_dfa_over_other_fluents(tmp_path, capsys, monkeypatch):
-    from rbil_jax.automata.logic import compile_ltlf
-
-    monkeypatch.chdir(tmp_path)
-    compile_ltlf("F(x & F y)", ("x", "y")).to_json("other.json")
-    code, out = run_cli(["run", "sapientino", "--dfa", "other.json", "--out", "o"], capsys)
-    assert code == 2
-    assert "fluents" in out.err
-    assert not (tmp_path / "o").exists()
-
-
-def test_cli_rejects_an_inconsistent_trace_file(tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    bad = {"fluents": ["red", "green", "blue", "bad_beep"], "drop_empty": True,
-           "positive": [[1]], "negative": [[1]]}
-    (tmp_path / "t.json").write_text(json.dumps(bad))
-    code, out = run_cli(["learn", "t.json"], capsys)
-    assert code == 2 and "both positive and negative" in out.err
-
-
-def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    ok = {"fluents": ["a", "b"], "drop_empty": False, "positive": [[1, 2], [1, 0, 2]],
-          "negative": [[], [2], [2, 1], [1]]}
-    (tmp_path / "t.json").write_text(json.dumps(ok))
-    code, out = run_cli(["learn", "t.json", "--algorithm", "sat", "--out", "d.json"], capsys)
-    assert code == 0
-    dfa = im.DFA.from_json("d.json")
-    assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
+        imitate("sapientino", {"quick": True, "seed": 4}, out_dir=out, resume=True)
 
 
 @pytest.mark.parametrize("stop", ["accept", "accept_or_fail"])
@@ -166,10 +105,10 @@ def test_trace_stop_decides_whether_episodes_run_on_after_a_failure(stop):
 
     from rbil_jax.automata.dfa import is_sink
 
-    cfg = im.ImitationConfig(game="sapientino", quick=True, trace_stop=stop,
+    cfg = ImitationConfig(game="sapientino", quick=True, trace_stop=stop,
                              heldout_episodes=64)
-    _, true_dfa = im.true_task(cfg)
-    traces = im.heldout_traces(cfg, true_dfa, jax.random.PRNGKey(0))
+    _, true_dfa = stages.true_task(cfg)
+    traces = stages.heldout_traces(cfg, true_dfa, jax.random.PRNGKey(0))
     sink = is_sink(true_dfa)
     delta = np.asarray(true_dfa.transitions)
 
@@ -200,10 +139,10 @@ def test_trace_env_after_a_wrong_beep(stop):
     from grid_helpers import BEEP, RGB_SCRIPT
 
     script = [BEEP] + RGB_SCRIPT  # a bad beep on the (blank) start cell, then the task
-    cfg = im.ImitationConfig(game="sapientino", trace_stop=stop)
-    _, true_dfa = im.true_task(cfg)
-    env, params = im.make_env("sapientino-omni", {})
-    benv = im.trace_env(env, true_dfa, cfg, 0.99)
+    cfg = ImitationConfig(game="sapientino", trace_stop=stop)
+    _, true_dfa = stages.true_task(cfg)
+    env, params = make("sapientino-omni")
+    benv = stages.trace_env(env, true_dfa, cfg, 0.99)
     key = jax.random.PRNGKey(0)
     _, state = benv.reset_env(key, params)
     q0 = int(true_dfa.initial)
@@ -232,29 +171,29 @@ def test_learning_defaults_are_the_games():
     """``algorithm``, ``oracle`` and ``trace_stop`` left unset take the game's default (the
     table's choice: Sapientino L* closed on "recover" episodes, the others RPNI); a value the
     user gives wins, and the resolved values are what the config (and its digest) records."""
-    sap = im.ImitationConfig(game="sapientino")
+    sap = ImitationConfig(game="sapientino")
     assert (sap.algorithm, sap.oracle, sap.trace_stop) == ("lstar", "closed", "recover")
-    mc = im.ImitationConfig(game="minecraft")
+    mc = ImitationConfig(game="minecraft")
     assert (mc.algorithm, mc.oracle, mc.trace_stop) == ("rpni", "open", "accept")
-    mine = im.ImitationConfig(game="sapientino", algorithm="rpni", trace_stop="accept")
+    mine = ImitationConfig(game="sapientino", algorithm="rpni", trace_stop="accept")
     assert (mine.algorithm, mine.oracle, mine.trace_stop) == ("rpni", "closed", "accept")
     assert sap.to_dict()["algorithm"] == "lstar"
-    explicit = im.ImitationConfig(game="sapientino", algorithm="lstar", oracle="closed",
+    explicit = ImitationConfig(game="sapientino", algorithm="lstar", oracle="closed",
                                   trace_stop="recover")
     assert explicit.digest() == sap.digest()
 
 
 def test_trace_stop_validation():
     with pytest.raises(ValueError, match="trace_stop"):
-        im.ImitationConfig(trace_stop="never")
+        ImitationConfig(trace_stop="never")
 
 
 def test_a_task_sets_its_learner_budget():
     """A task's own learner overrides (``TASK_LEARNER_PPO``) reach the learner's PPOConfig
     (get_gold: 6M steps over the preset's 3M), the quick budget wins over them, and the user's
     ``learner_ppo`` wins over both; other tasks keep the preset."""
-    from rbil_jax.imitation import ImitationConfig, learner_overrides, ppo_config
-    from rbil_jax.ppo import PRESETS
+    from rbil_jax.learners.presets import PRESETS
+    from rbil_jax.pipeline.config import learner_overrides, ppo_config
 
     preset = PRESETS["minecraft-diff"].total_timesteps
 
@@ -272,8 +211,6 @@ def test_a_task_sets_its_learner_budget():
 def test_a_craft_task_runs_on_the_craft_map():
     """Minecraft's craft tasks are over the craft map's items (gold, gem): ``--task get_gem``
     builds both variants on that map (``ImitationConfig.env_kwargs``); user overrides win."""
-    from rbil_jax.imitation import ImitationConfig, imitate
-
     cfg = ImitationConfig(game="minecraft", task="get_gem", quick=True)
     assert cfg.env_kwargs == {"map": "craft"}
     assert ImitationConfig(game="minecraft", quick=True).env_kwargs == {}

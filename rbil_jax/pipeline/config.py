@@ -1,0 +1,162 @@
+"""The configuration of a pipeline run, and the PPO configs it implies."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any
+
+from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
+from rbil_jax.bolt import SHAPING_MODES
+from rbil_jax.learners.ppo import PPOConfig
+from rbil_jax.learners.presets import preset, with_overrides
+from rbil_jax.pipeline.games import get_game
+
+#: the defaults of the :class:`ImitationConfig` fields a game may choose (``Game.defaults``):
+#: RPNI with prefix labelling on episodes that run on after a failure
+LEARNING_DEFAULTS = {"algorithm": "rpni", "oracle": "open", "trace_stop": "accept"}
+#: learner kinds (``ImitationConfig.learner``)
+LEARNERS = ("grid", "continuous")
+#: where collected episodes stop (``ImitationConfig.trace_stop``)
+TRACE_STOPS = ("accept", "recover", "accept_or_fail")
+#: the training bolts' terminations (``ImitationConfig.terminate_on``)
+TERMINATIONS = ("accept", "accept_or_fail")
+#: quick budgets (tests, notebooks, smoke runs): the whole pipeline in well under a minute
+QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64)
+QUICK_PPO = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32, num_minibatches=4)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitationConfig:
+    """Everything that determines a run: with the seed, the same config gives the same report.
+
+    Attributes:
+      game: a registered game (:data:`rbil_jax.pipeline.games.GAMES`).
+      task: a task name of the game (``None``: its default).
+      seed: the run's seed (expert, traces, learner and evaluation keys derive from it).
+      algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
+      prefixes: label every prefix of each episode too.
+      n_episodes: expert episodes collected for traces.
+      epsilon: share of random actions in the expert's episodes.
+      random_share: share of episodes played by a uniformly random policy.
+      goal_reward: the bolt's reward on acceptance (expert and learner).
+      shaping: the bolt's shaping (:data:`rbil_jax.bolt.SHAPING_MODES`), expert and learner.
+      fail_reward: the bolt's reward on entering a rejecting sink.
+      terminate_on: the training bolts' termination (:data:`TERMINATIONS`; with ``"accept"``
+        a failed episode runs on in the sink until the horizon). Evaluation always stops at
+        acceptance or failure.
+      trace_stop: where collected (and held-out) episodes stop (:data:`TRACE_STOPS`):
+        ``"accept"`` at the goal or the horizon, so they run on after a failure and the
+        negatives show what follows a wrong step; ``"recover"`` as ``"accept"``, but the
+        expert's bolt ignores a failing step, so after a wrong step the expert goes on with
+        the task and the negatives include "a wrong step, then the whole task" (the labels are
+        still the true DFA's); ``"accept_or_fail"`` also at the first failure.
+      eval_episodes: learner episodes judged by the true DFA.
+      heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
+      expert_ppo, learner_ppo: ``PPOConfig`` overrides on the env's preset
+        (:func:`rbil_jax.learners.presets.with_overrides`; ``learner_ppo`` also over the
+        task's own, :func:`learner_overrides`).
+      env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``), on top of
+        what the task needs (:attr:`env_kwargs`).
+      quick: tiny budgets (:data:`QUICK`, :data:`QUICK_PPO`), for tests and smoke runs.
+      chunk_updates: PPO updates between checkpoints.
+      learner: ``"grid"`` (the game's variant B, PPO) or ``"continuous"`` (sapientino only:
+        the brax robot ``sapientino-continuous`` trained with brax's PPO).
+
+    ``algorithm``, ``oracle`` and ``trace_stop`` left ``None`` take the game's default
+    (``Game.defaults``, else :data:`LEARNING_DEFAULTS`); with ``quick`` the episode counts are
+    capped by :data:`QUICK`. The resolved values are what :meth:`to_dict` and :meth:`digest`
+    record.
+
+    Raises:
+      ValueError: an unknown game, task or choice (the valid ones named), a count below 1, a
+        share outside ``[0, 1]``.
+    """
+
+    game: str = "sapientino"
+    task: str | None = None
+    seed: int = 0
+    algorithm: str | None = None
+    oracle: str | None = None
+    passive: str = "rpni"
+    prefixes: bool = True
+    n_episodes: int = 2000
+    epsilon: float = 0.3
+    random_share: float = 0.2
+    goal_reward: float = 30.0
+    shaping: str = "progress"
+    fail_reward: float = 0.0
+    terminate_on: str = "accept"
+    trace_stop: str | None = None
+    eval_episodes: int = 1000
+    heldout_episodes: int = 1000
+    expert_ppo: dict = dataclasses.field(default_factory=dict)
+    learner_ppo: dict = dataclasses.field(default_factory=dict)
+    env_overrides: dict = dataclasses.field(default_factory=dict)
+    quick: bool = False
+    chunk_updates: int = 20
+    learner: str = "grid"
+
+    def __post_init__(self):
+        game = get_game(self.game)
+        for name, value in LEARNING_DEFAULTS.items():  # None: the game's default
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, game.defaults.get(name, value))
+        if self.quick:
+            for name, cap in QUICK.items():
+                object.__setattr__(self, name, min(cap, getattr(self, name)))
+        tasks = game.tasks()
+        if self.task is not None and self.task not in tasks:
+            raise ValueError(f"unknown task {self.task!r} for {self.game}; valid: {sorted(tasks)}")
+        for name, valid in (("algorithm", ALGORITHMS), ("oracle", ORACLES),
+                            ("passive", PASSIVE), ("shaping", SHAPING_MODES),
+                            ("trace_stop", TRACE_STOPS), ("terminate_on", TERMINATIONS),
+                            ("learner", LEARNERS)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
+        if self.learner == "continuous" and self.game != "sapientino":
+            raise ValueError(f"learner 'continuous' exists for sapientino only, not {self.game!r}")
+        for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("epsilon", "random_share"):
+            if not 0.0 <= float(getattr(self, name)) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
+    @property
+    def task_name(self) -> str:
+        return self.task or get_game(self.game).default_task()
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """``make`` overrides of both variants: what the task needs (e.g. ``map="craft"`` for
+        Minecraft's craft tasks), then ``env_overrides`` (which win)."""
+        return {**get_game(self.game).task_env_overrides(self.task_name), **self.env_overrides}
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def digest(self) -> str:
+        """A short hash of the config (resume refuses a run directory of another config)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def ppo_config(env_name: str, overrides: dict, quick: bool) -> PPOConfig:
+    """The preset ``PPOConfig`` of ``env_name`` (:func:`rbil_jax.learners.presets.preset`),
+    with :data:`QUICK_PPO` under ``quick``, then ``overrides``.
+
+    Raises:
+      ValueError: an unknown or bad override.
+    """
+    base = preset(env_name)
+    if quick:
+        base = base.replace(**QUICK_PPO)
+    return with_overrides(base, overrides)
+
+
+def learner_overrides(cfg: ImitationConfig) -> dict[str, Any]:
+    """The learner's ``PPOConfig`` overrides: the task's own (``Game.task_learner_ppo``; not
+    with ``cfg.quick``, whose tiny budget wins), then ``cfg.learner_ppo`` over them."""
+    task = {} if cfg.quick else get_game(cfg.game).task_learner_ppo(cfg.task_name)
+    return {**task, **cfg.learner_ppo}

@@ -1,0 +1,321 @@
+"""``imitate``: the pipeline's stages in order, each written to the run folder and resumed
+from it."""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from rbil_jax.automata.dfa import DFA
+from rbil_jax.automata.traces import TraceSet
+from rbil_jax.io import atomic_write_json, read_json, strict
+from rbil_jax.pipeline import stages
+from rbil_jax.pipeline.config import ImitationConfig
+from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.rollout import Episodes
+
+
+@dataclasses.dataclass
+class Report:
+    """The result of :func:`imitate`: ``data`` is what ``report.json`` holds; the DFAs, traces
+    and trained policies are kept for further use (``None`` where a stage was resumed from
+    disk or skipped)."""
+
+    data: dict
+    true_dfa: DFA
+    learned_dfa: DFA
+    traces: TraceSet | None
+    expert: stages.Trained | None = None
+    learner: stages.Trained | None = None
+    out_dir: Path | None = None
+    episodes: Episodes | None = None  # the raw expert episodes
+
+    def __getitem__(self, dotted: str) -> Any:
+        """``report["learner.success_rate"]``: a value by dotted key."""
+        node: Any = self.data
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+
+class RunDir:
+    """A run's output folder (``None``: nothing is written): artifact paths and checks."""
+
+    def __init__(self, out: str | Path | None, cfg: ImitationConfig, resume: bool):
+        self.out = None if out is None else Path(out)
+        self.resume = resume
+        if self.out is None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        check_resume(self.out, cfg, resume)
+        if not resume:  # a fresh run never picks up a stale checkpoint
+            shutil.rmtree(self.out / "checkpoints", ignore_errors=True)
+        atomic_write_json(self.out / "config.json", {"config": cfg.to_dict(),
+                                                     "digest": cfg.digest()})
+
+    def path(self, name: str) -> Path | None:
+        return None if self.out is None else self.out / name
+
+    def checkpoint(self, name: str) -> Path | None:
+        return None if self.out is None else self.out / "checkpoints" / f"{name}.msgpack"
+
+    def resumable(self, *names: str) -> bool:
+        """Whether a resumed run finds every one of ``names`` written."""
+        return self.resume and self.out is not None and all(
+            (self.out / n).exists() for n in names)
+
+    def write_json(self, name: str, obj: Any) -> None:
+        if self.out is not None:
+            atomic_write_json(self.out / name, obj)
+
+    def write_dfa(self, name: str, dfa: DFA) -> None:
+        if self.out is not None:
+            dfa.to_json(str(self.out / name), indent=2)
+
+
+def check_resume(out: Path, cfg: ImitationConfig, resume: bool) -> None:
+    """Refuse to resume a folder of another configuration, or to overwrite a finished run.
+
+    Raises:
+      ValueError: either case, naming the folder.
+    """
+    path = out / "config.json"
+    if not path.exists():
+        return
+    if resume and read_json(path).get("digest") != cfg.digest():
+        raise ValueError(f"{out} holds a run of another configuration; resume it with the same "
+                         "options or choose another --out")
+    if not resume and (out / "report.json").exists():
+        raise ValueError(f"{out} already holds a finished run; use --resume or another --out")
+
+
+def resolve_config(game: str | ImitationConfig, config: ImitationConfig | dict | None
+                   ) -> ImitationConfig:
+    """The run's :class:`ImitationConfig` from :func:`imitate`'s first two arguments."""
+    if isinstance(game, ImitationConfig):
+        return game
+    if isinstance(config, ImitationConfig):
+        return dataclasses.replace(config, game=game)
+    return ImitationConfig(game=game, **(config or {}))
+
+
+def versions() -> dict[str, str]:
+    import flax
+    import optax
+
+    import rbil_jax
+
+    return {
+        "rbil_jax": rbil_jax.__version__, "jax": jax.__version__, "flax": flax.__version__,
+        "optax": optax.__version__, "numpy": np.__version__,
+        "python": sys.version.split()[0], "platform": platform.platform(),
+        "backend": jax.default_backend(),
+    }
+
+
+class _Clock:
+    """Wall time per stage, in the order they ran."""
+
+    def __init__(self):
+        self.timings: dict[str, float] = {}
+        self._t0 = 0.0
+
+    def start(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def stop(self, name: str) -> None:
+        self.timings[name] = time.perf_counter() - self._t0
+
+
+def imitate(
+    game: str | ImitationConfig = "sapientino",
+    config: ImitationConfig | dict | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: Callable[[str], None] | None = None,
+    traces: TraceSet | None = None,
+    learned_dfa: DFA | None = None,
+    artifacts: bool = True,
+) -> Report:
+    """Run the whole pipeline for ``game`` and return its :class:`Report`.
+
+    Args:
+      game: a game name (or a full :class:`ImitationConfig`).
+      config: an ``ImitationConfig`` or a dict of its fields (``game`` taken from ``game``).
+      out_dir: where artifacts go (None: nothing written).
+      resume: reuse the stages already written in ``out_dir`` (same config required).
+      progress: a function receiving progress lines (e.g. ``print``).
+      traces: use these labelled traces instead of collecting them (the expert is skipped).
+      learned_dfa: use this DFA as the bolt instead of learning one (skips expert and traces).
+      artifacts: also write the DOT/SVG picture, curves.png and learner.gif.
+
+    Raises:
+      ValueError: a bad config, a resume over another config, or traces/DFA over fluents other
+        than the task's.
+    """
+    from rbil_jax.pipeline.artifacts import summary, write_artifacts
+
+    cfg = resolve_config(game, config)
+    say = progress or (lambda s: None)
+    run = RunDir(out_dir, cfg, resume)
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), 6)
+    clock = _Clock()
+    task, true_dfa = stages.true_task(cfg)
+    say(f"[rbil] {cfg.game}: task {task.name!r} ({task.logic}) -> true DFA "
+        f"{true_dfa.n_states} states over {list(true_dfa.fluents)}")
+    run.write_dfa("true_dfa.json", true_dfa)
+    data: dict[str, Any] = {
+        "game": cfg.game,
+        "task": {"name": task.name, "formula": task.formula, "logic": task.logic,
+                 "fluents": list(task.fluents)},
+        "config": cfg.to_dict(), "seed": cfg.seed, "versions": versions(),
+    }
+    expert, collected = _expert_and_traces(cfg, run, keys, true_dfa, traces, learned_dfa,
+                                           data, clock, say)
+    traces = collected.traces if collected is not None else traces
+    learned = _learned_dfa(cfg, run, traces, learned_dfa, true_dfa, data, clock, say)
+    clock.start()
+    data["dfa"] = {"source": data.pop("_dfa_source"),
+                   **stages.judge_dfa(cfg, learned, true_dfa, traces, keys[3])}
+    clock.stop("heldout")
+    _say_dfa(say, data["dfa"])
+    learner = _learner(cfg, run, learned.dfa, true_dfa, keys, data, clock, say)
+    clock.timings["total"] = float(sum(clock.timings.values()))
+    data["timings_s"] = clock.timings
+    data = strict(data)  # as report.json holds it: null where a figure is undefined
+    report = Report(data, true_dfa, learned.dfa, traces, expert, learner, run.out,
+                    collected.episodes if collected is not None else None)
+    if run.out is not None:
+        run.write_json("report.json", data)
+        if artifacts:
+            write_artifacts(report, keys[5])
+    say(summary(report))
+    return report
+
+
+def _expert_and_traces(cfg, run: RunDir, keys, true_dfa: DFA, traces: TraceSet | None,
+                       learned_dfa: DFA | None, data: dict, clock: _Clock, say):
+    """Stages 1-2 (or the user's traces): ``(expert Trained | None, Traces | None)``; fills
+    ``data["expert"]`` and ``data["traces"]``."""
+    if learned_dfa is not None or traces is not None:
+        data["expert"] = None
+        data["traces"] = None
+        if traces is not None:
+            stages.check_fluents("traces", traces.fluents, true_dfa.fluents)
+            data["traces"] = {"source": "user", **traces.summary()}
+            if run.out is not None:
+                traces.save(str(run.path("traces.json")))
+        return None, None
+    if run.resumable("traces.json", "expert.json"):
+        saved = read_json(run.path("expert.json"))
+        data["expert"], data["traces"] = saved["expert"], saved["traces"]
+        clock.timings.update(saved["timings_s"])
+        say("[rbil] expert and traces: resumed from disk")
+        loaded = TraceSet.load(str(run.path("traces.json")))
+        return None, stages.Traces(loaded, data["traces"], None)
+    game = get_game(cfg.game)
+    clock.start()
+    say(f"[rbil] stage 1/5: expert PPO on {game.expert_env} with the true bolt")
+    expert = stages.train_expert(cfg, true_dfa, keys[0], run.checkpoint("expert"), say)
+    ev = stages.verdict(cfg, expert, true_dfa, keys[1])
+    clock.stop("expert")
+    data["expert"] = trained_entry(expert, ev)
+    say(f"[rbil]   expert success (true DFA): {ev['success_rate']:.3f}")
+    clock.start()
+    say(f"[rbil] stage 2/5: {cfg.n_episodes} expert episodes (epsilon {cfg.epsilon}, "
+        f"random share {cfg.random_share}) -> labelled traces")
+    collected = stages.collect_traces(cfg, expert, true_dfa, keys[2])
+    clock.stop("traces")
+    data["traces"] = collected.stats
+    say(f"[rbil]   traces: {collected.stats['n_positive']} positive, "
+        f"{collected.stats['n_negative']} negative")
+    if run.out is not None:
+        collected.traces.save(str(run.path("traces.json")))
+        run.write_json("expert.json", {
+            "expert": data["expert"], "traces": data["traces"],
+            "timings_s": {k: clock.timings[k] for k in ("expert", "traces")}})
+    return expert, collected
+
+
+def _learned_dfa(cfg, run: RunDir, traces: TraceSet | None, given: DFA | None, true_dfa: DFA,
+                 data: dict, clock: _Clock, say) -> stages.Learned:
+    """Stage 3 (or the user's DFA), resumed from ``learned_dfa.json`` + ``dfa_info.json``."""
+    if given is not None:
+        stages.check_fluents("DFA", given.fluents, true_dfa.fluents)
+        data["_dfa_source"] = "user"
+        run.write_dfa("learned_dfa.json", given)
+        return stages.Learned(given, {"algorithm": "user"})
+    data["_dfa_source"] = "learned"
+    if run.resumable("learned_dfa.json", "dfa_info.json"):
+        info = read_json(run.path("dfa_info.json"))
+        clock.timings["dfa"] = info.pop("_time_s")
+        say("[rbil] learned DFA: resumed from disk")
+        return stages.Learned(DFA.from_json(str(run.path("learned_dfa.json"))), info)
+    clock.start()
+    say(f"[rbil] stage 3/5: learning the DFA ({cfg.algorithm}"
+        f"{', oracle ' + cfg.oracle if cfg.algorithm == 'lstar' else ''})")
+    learned = stages.learn(cfg, traces)
+    clock.stop("dfa")
+    run.write_dfa("learned_dfa.json", learned.dfa)
+    run.write_json("dfa_info.json", {**learned.info, "_time_s": clock.timings["dfa"]})
+    return learned
+
+
+def _say_dfa(say, d: dict) -> None:
+    say(f"[rbil]   learned DFA: {d['n_states']} states, equivalent to the true DFA: "
+        f"{d['equivalent']} (up to the first acceptance, on the game's symbols: "
+        f"{d['equivalent_until_accept']}), held-out accuracy {d['heldout_accuracy']:.3f}")
+
+
+def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock: _Clock,
+             say) -> stages.Trained:
+    """Stages 4-5: the learner with ``dfa`` as bolt, judged by the true DFA."""
+    clock.start()
+    where = "sapientino-continuous (brax PPO)" if cfg.learner == "continuous" else (
+        get_game(cfg.game).learner_env)
+    say(f"[rbil] stage 4/5: learner on {where} with the learned bolt")
+    learner = stages.train_learner(cfg, dfa, keys[4], run.checkpoint("learner"), say)
+    clock.stop("learner")
+    clock.start()
+    say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
+    ev = stages.verdict(cfg, learner, true_dfa, keys[5], dfa)
+    entry = {**trained_entry(learner, ev), "judged_by": "true DFA",
+             "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
+             "success_rate_greedy": ev["success_rate_greedy"]}
+    if cfg.learner == "continuous":
+        entry["greedy_episode"] = stages.greedy_episode(learner, keys[5])
+    clock.stop("verdict")
+    data["learner"] = entry
+    return learner
+
+
+def trained_entry(trained: stages.Trained, ev: dict) -> dict[str, Any]:
+    """The report entry of a trained policy: env, trainer config, budget, evaluation, curve."""
+    config = trained.config
+    if dataclasses.is_dataclass(config):
+        config = dataclasses.asdict(config)
+    return strict({
+        "env": trained.env_name,
+        "trainer": trained.trainer,
+        trained.trainer: config,
+        "env_steps": int(trained.env_steps),
+        "success_rate": ev["success_rate"],
+        "evaluation": ev,
+        "curve": curve(trained.metrics),
+    })
+
+
+def curve(metrics: dict[str, np.ndarray]) -> dict[str, list]:
+    """The report's learning curve: env steps and per-update success, failure, return and
+    episode length (NaN, ``null`` in the report, where no episode ended)."""
+    keep = ("env_steps", "episode_return", "goal_success", "failure", "episode_length")
+    return {k: np.asarray(metrics[k]).tolist() for k in keep if k in metrics}

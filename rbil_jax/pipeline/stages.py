@@ -1,0 +1,291 @@
+"""The five stages of the pipeline, each a function of named results.
+
+Per game (De Giacomo, Favorito, Iocchi, Patrizi, ICAPS 2020):
+
+1. :func:`train_expert`: PPO on variant A with the *true* task bolt -> :class:`Trained`;
+2. :func:`collect_traces`: the expert's episodes, with exploration noise, projected onto the
+   fluents and labelled by the true DFA -> :class:`Traces`;
+3. :func:`learn`: a DFA consistent with the traces -> :class:`Learned`; :func:`judge_dfa`
+   compares it with the true DFA (equivalence, held-out accuracy);
+4. :func:`train_learner`: variant B with the **learned** DFA as bolt -> :class:`Trained`;
+5. :func:`verdict`: the learner's episodes judged by the **true** DFA.
+
+A user can enter at any stage with their own :class:`TraceSet` or DFA.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from rbil_jax.automata.dfa import DFA, equivalent, ignore_failures, stop_at_accept
+from rbil_jax.automata.traces import TraceSet
+from rbil_jax.bolt import BoltWrapper, RestrainingBolt
+from rbil_jax.envs.base import Task, make
+from rbil_jax.pipeline import rollout as ro
+from rbil_jax.pipeline.config import ImitationConfig, learner_overrides, ppo_config
+from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.training import train_ppo
+
+Progress = Callable[[str], None] | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Trained:
+    """A policy trained behind a bolt.
+
+    Attributes:
+      env_name: the variant's :func:`rbil_jax.make` name.
+      env: the bolted env it was trained on (gymnax-style; for the brax learner its
+        :class:`~rbil_jax.learners.brax_ppo.BraxAsEnv` view).
+      base_env: the env without the bolt.
+      params: env params.
+      trainer: ``"ppo"`` or ``"brax_ppo"``; config: its configuration.
+      policy_params: the trained parameters.
+      metrics: per-update (or per-eval) training figures, host arrays.
+      actor: ``actor(greedy) -> act(key, obs) -> actions`` (:data:`rollout.Actor`).
+      env_steps: env steps trained.
+    """
+
+    env_name: str
+    env: Any
+    base_env: Any
+    params: Any
+    trainer: str
+    config: Any
+    policy_params: Any
+    metrics: dict[str, np.ndarray]
+    actor: Callable[[bool], ro.Actor]
+    env_steps: int
+
+
+@dataclasses.dataclass(frozen=True)
+class Traces:
+    """Collected traces: the labelled :class:`TraceSet` (every prefix with
+    ``cfg.prefixes``), its statistics, and the raw expert episodes."""
+
+    traces: TraceSet
+    stats: dict[str, Any]
+    episodes: ro.Episodes
+
+
+@dataclasses.dataclass(frozen=True)
+class Learned:
+    """A learned (or given) DFA and what its learner reported."""
+
+    dfa: DFA
+    info: dict[str, Any]
+
+
+def true_task(cfg: ImitationConfig) -> tuple[Task, DFA]:
+    """The run's task and its true DFA (compiled from the formula)."""
+    task = get_game(cfg.game).tasks()[cfg.task_name]
+    return task, task.dfa()
+
+
+def bolted(env: Any, dfa: DFA, cfg: ImitationConfig, gamma: float,
+           terminate_on: str | None = None) -> BoltWrapper:
+    """``env`` with a one-goal restraining bolt on ``dfa`` (the config's goal reward,
+    shaping and fail reward; ``terminate_on`` defaults to ``cfg.terminate_on``).
+
+    Raises:
+      ValueError: the DFA is over a fluent the env lacks.
+    """
+    check_fluents("DFA", dfa.fluents, env.fluent_names, subset=True)
+    bolt = RestrainingBolt(
+        goals=[(dfa, cfg.goal_reward)], shaping=cfg.shaping,
+        terminate_on=terminate_on or cfg.terminate_on, gamma=gamma, fail_reward=cfg.fail_reward,
+    )
+    return BoltWrapper(env, bolt)
+
+
+def trace_env(env: Any, true_dfa: DFA, cfg: ImitationConfig, gamma: float) -> BoltWrapper:
+    """``env`` with the bolt that stops collected (and held-out) episodes as
+    ``cfg.trace_stop`` says: on the true DFA, or for ``"recover"`` on
+    :func:`~rbil_jax.automata.dfa.ignore_failures` of it (same states, so the expert's
+    observation keeps its size), stopping at acceptance."""
+    if cfg.trace_stop == "recover":
+        return bolted(env, ignore_failures(true_dfa), cfg, gamma, terminate_on="accept")
+    return bolted(env, true_dfa, cfg, gamma, terminate_on=cfg.trace_stop)
+
+
+def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
+    """Raise ``ValueError`` unless ``got`` are the fluents ``want`` (or, with ``subset``, some
+    of them)."""
+    got, want = tuple(got), tuple(want)
+    ok = set(got) <= set(want) if subset else set(got) == set(want)
+    if not ok:
+        missing = sorted(set(got) - set(want))
+        raise ValueError(f"the {what} is over fluents {list(got)}, but the env's are "
+                         f"{list(want)}" + (f" (missing: {missing})" if missing else ""))
+
+
+def _train_bolted(cfg: ImitationConfig, env_name: str, overrides: dict, dfa: DFA, key,
+                  checkpoint: Path | None, progress: Progress, label: str) -> Trained:
+    from rbil_jax.learners.networks import make_network
+    from rbil_jax.learners.ppo import actor
+
+    env, params = make(env_name, **cfg.env_kwargs)
+    pcfg = ppo_config(env_name, overrides, cfg.quick)
+    benv = bolted(env, dfa, cfg, pcfg.gamma)
+    policy, metrics = train_ppo(benv, params, pcfg, key, checkpoint, cfg.chunk_updates,
+                                progress, label)
+    network = make_network(pcfg.network, int(benv.action_space(params).n), benv)
+    return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
+                   lambda greedy: actor(network, policy, greedy), pcfg.env_steps)
+
+
+def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
+                 checkpoint: Path | None = None, progress: Progress = None) -> Trained:
+    """Stage 1: PPO on the game's variant A with the true task bolt."""
+    return _train_bolted(cfg, get_game(cfg.game).expert_env, cfg.expert_ppo, true_dfa, key,
+                         checkpoint, progress, "expert")
+
+
+def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
+                   key: jax.Array) -> Traces:
+    """Stage 2: ``cfg.n_episodes`` expert episodes, a ``cfg.epsilon`` share of random actions
+    (the last ``cfg.random_share`` of the episodes fully random), each stopped as
+    ``cfg.trace_stop`` says, projected onto the fluents (empty steps dropped) and labelled by
+    the true DFA."""
+    n = int(cfg.n_episodes)
+    n_random = int(round(cfg.random_share * n))
+    eps = np.full(n, cfg.epsilon, np.float32)
+    eps[n - n_random:] = 1.0
+    n_actions = int(expert.env.action_space(expert.params).n)
+    act = ro.explore(expert.actor(False), eps, n_actions)
+    cenv = trace_env(expert.base_env, true_dfa, cfg, expert.config.gamma)
+    episodes = ro.rollout(cenv, expert.params, act, key, n)
+    traces = _label(episodes, true_dfa, cenv.fluent_names, cfg.prefixes)
+    whole = _label(episodes, true_dfa, cenv.fluent_names, False)
+    stats = {"episodes": n, "random_episodes": n_random,
+             "episode_success_rate": len(whole.positive) / n, **traces.summary()}
+    return Traces(traces, stats, episodes)
+
+
+def _label(episodes: ro.Episodes, dfa: DFA, names: tuple[str, ...], prefixes: bool) -> TraceSet:
+    return TraceSet.from_episodes(episodes.fluents, dfa, names, prefixes=prefixes,
+                                  drop_empty=True, lengths=episodes.lengths)
+
+
+def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
+    """Stage 3: the bolt's DFA learned from the labelled traces."""
+    from rbil_jax.automata.learn import learn_dfa
+
+    dfa, info = learn_dfa(traces, algorithm=cfg.algorithm, oracle=cfg.oracle,
+                          passive=cfg.passive, return_info=True)
+    return Learned(dfa, info)
+
+
+def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
+    """Traces of random variant-B play (stopped as ``cfg.trace_stop`` says), labelled by the
+    true DFA with every prefix: the learned DFA's held-out test set."""
+    env, params = make(get_game(cfg.game).learner_env, **cfg.env_kwargs)
+    benv = trace_env(env, true_dfa, cfg, 0.99)
+    act = ro.random_actor(int(benv.action_space(params).n))
+    return _label(ro.rollout(benv, params, act, key, int(cfg.heldout_episodes)), true_dfa,
+                  benv.fluent_names, True)
+
+
+def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: TraceSet | None,
+              key: jax.Array) -> dict[str, Any]:
+    """The learned DFA against the true one: equivalence (over all symbols, over those the
+    game produces, and up to the first acceptance, where the learner's bolt ends an episode)
+    and the held-out accuracy on random variant-B play. The report's ``dfa`` entry."""
+    from rbil_jax.automata.learn import dfa_report
+
+    held = heldout_traces(cfg, true_dfa, key)
+    rep = dfa_report(learned.dfa, true_dfa, held, learned.info)
+    seen = seen_symbols(held, traces)
+    eq_seen, cex_seen = equivalent(learned.dfa, true_dfa, symbols=seen)
+    eq_stop, cex_stop = equivalent(stop_at_accept(learned.dfa), stop_at_accept(true_dfa),
+                                   symbols=seen)
+    return {
+        "algorithm": learned.info.get("algorithm", cfg.algorithm),
+        "oracle": cfg.oracle if cfg.algorithm == "lstar" else None,
+        "n_states": int(learned.dfa.n_states),
+        "equivalent": rep["equivalent"], "counterexample": rep["counterexample"],
+        "equivalent_on_seen_symbols": bool(eq_seen),
+        "counterexample_on_seen_symbols": _word(cex_seen), "seen_symbols": sorted(seen),
+        "equivalent_until_accept": bool(eq_stop),
+        "counterexample_until_accept": _word(cex_stop),
+        "heldout_accuracy": rep["accuracy"], "heldout_bcr": rep["bcr"],
+        "report": rep, "info": learned.info,
+    }
+
+
+def _word(cex: Any) -> list[list[str]] | None:
+    return None if cex is None else [sorted(v) for v in cex]
+
+
+def seen_symbols(*trace_sets: TraceSet | None) -> set[int]:
+    """The symbols that occur in ``trace_sets`` (``None`` skipped), plus the empty valuation
+    0: DFAs that differ only on symbols no episode contains are equivalent for the bolt."""
+    seen = {0}
+    for t in trace_sets:
+        if t is not None:
+            seen |= set(t.alphabet())
+    return seen
+
+
+def train_learner(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
+                  checkpoint: Path | None = None, progress: Progress = None) -> Trained:
+    """Stage 4: variant B with ``dfa`` (the learned one) as bolt: PPO on the game's learner
+    env, or with ``cfg.learner == "continuous"`` brax's PPO on ``sapientino-continuous``.
+
+    Raises:
+      ValueError: the DFA is over fluents the learner's env lacks.
+    """
+    if cfg.learner == "continuous":
+        return _train_continuous(cfg, dfa, progress)
+    return _train_bolted(cfg, get_game(cfg.game).learner_env, learner_overrides(cfg), dfa, key,
+                         checkpoint, progress, "learner")
+
+
+def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Trained:
+    """brax PPO, preset ``"rgb"`` (``"smoke"`` with ``cfg.quick``; ``cfg.learner_ppo``
+    overrides its entries)."""
+    from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, train_continuous
+
+    say = progress or (lambda s: None)
+
+    def show(step: int, m: dict) -> None:
+        say(f"  continuous learner  steps {step:,}  accepted "
+            f"{m.get('eval/episode_bolt_accepted', float('nan')):.3f}  return "
+            f"{m.get('eval/episode_reward', float('nan')):.3f}")
+
+    res = train_continuous(dfa, "smoke" if cfg.quick else "rgb", seed=cfg.seed, progress=show,
+                           **cfg.learner_ppo)
+    env = BraxAsEnv(res.eval_env)
+    hist = res.history
+    metrics = {
+        "env_steps": np.asarray([s for s, _ in hist]),
+        "goal_success": np.asarray([m.get("eval/episode_bolt_accepted", np.nan) for _, m in hist]),
+        "episode_return": np.asarray([m.get("eval/episode_reward", np.nan) for _, m in hist]),
+    }
+    return Trained("sapientino-continuous", env, res.eval_env, env.default_params, "brax_ppo",
+                   res.config, res.params, metrics,
+                   lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps))
+
+
+def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Array,
+            learned_dfa: DFA | None = None) -> dict[str, Any]:
+    """Stage 5: ``cfg.eval_episodes`` episodes of the policy as trained (sampled actions)
+    judged by the **true** DFA (:func:`rollout.judged`); with ``learned_dfa`` the same episodes
+    are also judged by it (``success_rate_learned_dfa``: a gap shows a shortcut exploited);
+    ``success_rate_greedy``: argmax (deterministic) actions."""
+    n = int(cfg.eval_episodes)
+    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
+    ev = ro.evaluate(trained.env, trained.params, trained.actor(False), key, n, true_dfa, also)
+    greedy = ro.evaluate(trained.env, trained.params, trained.actor(True), key, n, true_dfa)
+    return {**ev, "policy": "sampled", "success_rate_greedy": greedy["success_rate"]}
+
+
+def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
+    """The fluents of one episode of the greedy policy (:func:`rollout.episode_fluents`)."""
+    return ro.episode_fluents(trained.env, trained.params, trained.actor(True), key)

@@ -1,0 +1,73 @@
+"""The ``rbil`` command: bad input exits with code 2 and writes nothing; ``learn`` writes a DFA."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rbil_jax.automata.dfa import DFA
+from rbil_jax.cli import main
+
+
+def run_cli(args, capsys):
+    code = main(args)
+    return code, capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["run", "sapientino", "--task", "nope"], "unknown task 'nope'"),
+        (["run", "breakout", "--learner", "continuous"], "exists for sapientino only"),
+        (["run", "sapientino", "--traces", "missing.json"], "cannot read"),
+        (["learn", "missing.json"], "cannot read"),
+        (["show", "missing.json"], "cannot read"),
+    ],
+)
+def test_cli_bad_input_exits_2_and_writes_nothing(args, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out = run_cli(args + (["--out", "o"] if args[0] == "run" else []), capsys)
+    assert code == 2
+    assert message in out.err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_unknown_game_and_algorithm_exit_2(capsys):
+    for args in (["run", "chess"], ["run", "sapientino", "--algorithm", "magic"]):
+        with pytest.raises(SystemExit) as e:
+            main(args)
+        assert e.value.code == 2
+
+
+def test_cli_rejects_a_dfa_over_other_fluents(tmp_path, capsys, monkeypatch):
+    from rbil_jax.automata.logic import compile_ltlf
+
+    monkeypatch.chdir(tmp_path)
+    compile_ltlf("F(x & F y)", ("x", "y")).to_json("other.json")
+    code, out = run_cli(["run", "sapientino", "--dfa", "other.json", "--out", "o"], capsys)
+    assert code == 2
+    assert "fluents" in out.err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_rejects_an_inconsistent_trace_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    bad = {"fluents": ["red", "green", "blue", "bad_beep"], "drop_empty": True,
+           "positive": [[1]], "negative": [[1]]}
+    (tmp_path / "t.json").write_text(json.dumps(bad))
+    code, out = run_cli(["learn", "t.json"], capsys)
+    assert code == 2 and "both positive and negative" in out.err
+
+
+def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ok = {"fluents": ["a", "b"], "drop_empty": False, "positive": [[1, 2], [1, 0, 2]],
+          "negative": [[], [2], [2, 1], [1]]}
+    (tmp_path / "t.json").write_text(json.dumps(ok))
+    code, out = run_cli(["learn", "t.json", "--algorithm", "sat", "--out", "d.json"], capsys)
+    assert code == 0
+    dfa = DFA.from_json("d.json")
+    assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
+
+
