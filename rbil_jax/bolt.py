@@ -13,7 +13,10 @@ Everything that runs per step is a pure jnp function of small arrays:
 - rewards, sinks, acceptance and potentials are gathers on ``[G, Qmax]`` tables.
 
 :func:`bolt_step` holds this logic once (no Python branching on data, no ``lax.switch``), so
-:class:`BoltWrapper` (gymnax-style envs) and a later brax wrapper share it.
+:class:`BoltWrapper` (gymnax-style envs) and :class:`BraxBoltWrapper` (brax envs) share it.
+Episode statistics (return, length, success, failure) are not the bolt's: wrap the bolted env in
+:class:`rbil_jax.envs.wrappers.LogWrapper`, which reads the bolt's ``info["unshaped_reward"]``,
+``info["success"]`` and ``info["failure"]``.
 
 Alphabet alignment. Every goal DFA must be over fluents the env has. A DFA whose fluents are the
 env's in another order, or a *subset* of them, has its table columns re-indexed to the env's
@@ -349,13 +352,10 @@ def dfa_one_hot(tables: BoltTables, q: jax.Array) -> jax.Array:
 
 @struct.dataclass
 class BoltEnvState:
-    """State of a bolted env: the wrapped env's state, the bolt's, and episode statistics
-    (``episode_return`` float32[]: env + goal reward, no shaping; ``episode_length`` int32[])."""
+    """State of a bolted env: the wrapped env's state and the bolt's."""
 
     env_state: Any
     bolt: BoltState
-    episode_return: jax.Array
-    episode_length: jax.Array
 
 
 def bolt_sensors(
@@ -409,11 +409,12 @@ class BoltWrapper:
 
     ``info`` of ``step``/``step_env`` holds, besides the env's own keys: ``fluents`` bool[k],
     ``dfa_state`` int32[G] (after the transition), ``goal_reached`` bool[G] (DFAs accepting
-    after the transition; at an episode's end this is its verdict), ``failed`` bool[],
-    ``goal_reward``/``shaping``/``unshaped_reward`` float32[], ``returned_episode`` bool[] (the
-    episode ended on this step), ``returned_episode_return`` float32[] and
-    ``returned_episode_length`` int32[] (running values; final at an episode's end),
-    ``terminated``, ``truncated``, ``final_observation`` (``step`` only).
+    after the transition; at an episode's end this is its verdict), ``success`` bool[] (all
+    goals accepting after the transition), ``failed`` and ``failure`` bool[] (the same value:
+    a goal's DFA is in a rejecting sink), ``goal_reward`` float32[] (goal rewards and
+    ``fail_reward`` of the step), ``shaping`` float32[], ``unshaped_reward`` float32[] (env +
+    goal reward), ``terminated``, ``truncated``, ``final_observation`` (``step`` only). Episode
+    statistics: :class:`rbil_jax.envs.wrappers.LogWrapper`.
 
     Raises:
       ValueError: no fluent sensors, mismatched ``fluent_names``, or a goal DFA over a fluent
@@ -485,13 +486,7 @@ class BoltWrapper:
     def reset_env(self, key: jax.Array, params: Any) -> tuple[jax.Array, BoltEnvState]:
         obs, env_state = self.env.reset_env(key, params)
         bstate = bolt_reset(self.tables)
-        state = BoltEnvState(
-            env_state=env_state,
-            bolt=bstate,
-            episode_return=jnp.float32(0.0),
-            episode_length=jnp.int32(0),
-        )
-        return self._obs(obs, bstate.q), state
+        return self._obs(obs, bstate.q), BoltEnvState(env_state=env_state, bolt=bstate)
 
     def step_env(
         self, key: jax.Array, state: BoltEnvState, action: jax.Array, params: Any
@@ -522,24 +517,19 @@ class BoltWrapper:
         ends = jnp.logical_or(terminated, truncated)
         shaping = bolt_shaping(self.tables, state.bolt.q, bstate.q, ends)
         unshaped = jnp.asarray(reward, jnp.float32) + goal_r
-        ep_ret = state.episode_return + unshaped
-        ep_len = state.episode_length + 1
-        new_state = BoltEnvState(
-            env_state=env_state, bolt=bstate, episode_return=ep_ret, episode_length=ep_len
-        )
+        new_state = BoltEnvState(env_state=env_state, bolt=bstate)
         g = jnp.arange(bstate.q.shape[0])
         info = {
             **info,
             "fluents": fl,
             "dfa_state": bstate.q,
             "goal_reached": self.tables.accepting[g, bstate.q],
+            "success": accepted,
             "failed": failed,
+            "failure": failed,
             "goal_reward": goal_r,
             "shaping": shaping,
             "unshaped_reward": unshaped,
-            "returned_episode": ends,
-            "returned_episode_return": ep_ret,
-            "returned_episode_length": ep_len,
             "terminated": terminated,
             "truncated": truncated,
         }
@@ -557,8 +547,8 @@ class BoltWrapper:
         """One transition with auto-reset (see the class docstring for ``info``).
 
         The reset selects only what differs: the wrapped env's state and observation (its
-        ``reset_env``), and the bolt's constant initial state and zero statistics; the
-        extended observation is built once, from the selected parts."""
+        ``reset_env``) and the bolt's constant initial state; the extended observation is built
+        once, from the selected parts."""
         params = self._params(params)
         key_step, key_reset = jax.random.split(key)
         inner_st, state_st, reward, terminated, info = self._transition(
@@ -575,8 +565,6 @@ class BoltWrapper:
                 q=jnp.where(done, q0, state_st.bolt.q),
                 paid=jnp.logical_and(jnp.logical_not(done), state_st.bolt.paid),
             ),
-            episode_return=jnp.where(done, jnp.float32(0.0), state_st.episode_return),
-            episode_length=jnp.where(done, jnp.int32(0), state_st.episode_length),
         )
         obs_out = self._obs(jnp.where(done, inner_re, inner_st), state_out.bolt.q)
         info = {**info, "final_observation": self._obs(inner_st, state_st.bolt.q)}
@@ -617,40 +605,40 @@ class BraxBoltWrapper:
 
     The bolt logic is that of :class:`BoltWrapper`, through the same pure functions
     (:func:`bolt_step`, :func:`bolt_shaping`, :func:`bolt_terminates`): the symbol of a step is
-    :func:`fluent_bits` of the env's fluents after it; reward = env reward + goal rewards +
-    shaping (+ ``fail_reward`` on the step a goal's DFA enters a rejecting sink); ``done`` =
-    env done or bolt termination (``terminate_on``); shaping sets ``phi(q') = 0`` on any step
-    with ``done``. Set brax's ``episode_length`` to at least the env's own horizon so every
-    episode end is one the bolt sees (else the last shaping term is ``gamma phi(q') - phi(q)``).
+    :func:`fluent_bits` of the env's fluents after it; reward = env reward + the bolt's reward
+    of the step (goal rewards, and the bolt's ``fail_reward`` once, on the step a goal's DFA
+    enters a rejecting sink) + shaping; ``done`` = env done or bolt termination
+    (``terminate_on``); shaping sets ``phi(q') = 0`` on any step with ``done``. Set brax's
+    ``episode_length`` to at least the env's own horizon so every episode end is one the bolt
+    sees (else the last shaping term is ``gamma phi(q') - phi(q)``).
 
     Args:
       env: the brax env; ours provide ``fluent_names`` and ``fluents(state)``, for others pass
         ``fluents_fn`` (``brax State -> bool[k]``) and ``fluent_names``. Its ``obs`` must be a
         flat ``float32[d]`` array.
-      bolt: the :class:`RestrainingBolt`.
-      fail_reward: added once, on the transition into a rejecting sink (default 0: the bolt of
-        the paper). A negative value counters PPO's "fail fast to stop paying the step cost".
+      bolt: the :class:`RestrainingBolt` (its ``fail_reward``: a negative value counters PPO's
+        "fail fast to stop paying the step cost").
 
     State layout: ``obs`` is ``float32[d + sum_g Q_g]`` (env obs, then one-hot of each goal's
     DFA state); ``pipeline_state`` is a :class:`BraxBoltPipelineState`; ``info`` gains
     ``dfa_state`` int32[G] (after the step; on the step that ends an episode it is that
     episode's final state, the verdict), ``bolt_paid`` bool[G], ``goal_reached`` bool[G],
-    ``bolt_failed`` bool[], ``fluents`` bool[k]; ``metrics`` gains ``goal_reward``,
-    ``shaping``, ``bolt_accepted`` (1.0 on the step all goals accept) and ``bolt_failed``
-    (1.0 on the step a goal fails), so brax's episode metrics sum them per episode.
+    ``bolt_failed`` bool[], ``fluents`` bool[k]; ``metrics`` gains ``goal_reward`` (the
+    bolt's reward of the step: goal rewards and ``fail_reward``), ``shaping``,
+    ``bolt_accepted`` (1.0 on the step all goals accept) and ``bolt_failed`` (1.0 on the step
+    a goal fails), so brax's episode metrics sum them per episode.
 
     Raises:
-      ValueError: no fluent sensors, bad names, non-finite ``fail_reward``, a DFA over a fluent
-        the env lacks.
+      ValueError: no fluent sensors, bad names, a DFA over a fluent the env lacks.
     """
 
     _cls: Any = None
 
     def __new__(cls, env: Any, bolt: RestrainingBolt, fluents_fn: Any = None,
-                fluent_names: Sequence[str] | None = None, fail_reward: float = 0.0) -> Any:
+                fluent_names: Sequence[str] | None = None) -> Any:
         if BraxBoltWrapper._cls is None:
             BraxBoltWrapper._cls = _make_brax_bolt_class()
-        return BraxBoltWrapper._cls(env, bolt, fluents_fn, fluent_names, fail_reward)
+        return BraxBoltWrapper._cls(env, bolt, fluents_fn, fluent_names)
 
 
 def _make_brax_bolt_class() -> type:
@@ -659,14 +647,11 @@ def _make_brax_bolt_class() -> type:
     class _BraxBoltWrapper(Wrapper):
         __doc__ = BraxBoltWrapper.__doc__
 
-        def __init__(self, env, bolt, fluents_fn, fluent_names, fail_reward):
+        def __init__(self, env, bolt, fluents_fn, fluent_names):
             super().__init__(env)
             fluents_fn, names = bolt_sensors(env, bolt, fluents_fn, fluent_names)
-            if not np.isfinite(float(fail_reward)):
-                raise ValueError(f"fail_reward must be finite, got {fail_reward}")
             self.bolt = bolt
             self.fluent_names = names
-            self.fail_reward = float(fail_reward)
             self._fluents_fn = fluents_fn
             self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
             self._n_q = int(sum(self.tables.n_states))
@@ -729,10 +714,7 @@ def _make_brax_bolt_class() -> type:
             newly_failed = failed & ~was_failed
             ends = (inner.done > 0) | bolt_terminates(self.tables, accepted, failed)
             shaping = bolt_shaping(self.tables, b.q, b2.q, ends)
-            reward = (
-                jnp.asarray(inner.reward, jnp.float32) + goal_r + shaping
-                + self.fail_reward * newly_failed.astype(jnp.float32)
-            )
+            reward = jnp.asarray(inner.reward, jnp.float32) + goal_r + shaping
             info = {
                 **inner.info,
                 "dfa_state": b2.q,

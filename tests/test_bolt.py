@@ -1,13 +1,17 @@
 """Tests of the restraining bolt: symbols, one-gather stepping, rewards, termination, shaping,
-the last-transition/auto-reset case, multiple goals, alphabet alignment, gymnax envs."""
+the last-transition/auto-reset case, multiple goals, alphabet alignment, gymnax envs, the info
+keys (episode statistics come from ``LogWrapper``), the brax wrapper's fail reward."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from toy_corridor import Corridor, CorridorState, a_then_b, eventually_a
@@ -24,6 +28,7 @@ from rbil_jax.bolt import (
     fluent_bits,
     potentials,
 )
+from rbil_jax.envs.wrappers import LogWrapper
 
 LEFT, RIGHT, BEEP = 0, 1, 2
 KEY = jax.random.PRNGKey(0)
@@ -111,16 +116,19 @@ ACCEPT_SEQ = [RIGHT, RIGHT, BEEP, LEFT, LEFT, BEEP]
      ("never", False, False)],
 )
 def test_termination_modes(mode, on_fail, on_accept):
-    env = BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)], terminate_on=mode))
+    env = LogWrapper(BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)],
+                                                            terminate_on=mode)))
     out = run_actions(env, FAIL_SEQ)
     assert out[-1][3] == on_fail
-    assert bool(out[-1][5]["failed"])
+    assert bool(out[-1][5]["failed"]) and bool(out[-1][5]["failure"])
+    assert bool(out[-1][5]["returned_episode_failure"]) == on_fail
     out = run_actions(env, ACCEPT_SEQ)
     assert [o[3] for o in out] == [False] * 5 + [on_accept]
-    assert bool(out[-1][5]["goal_reached"][0])
+    assert bool(out[-1][5]["goal_reached"][0]) and bool(out[-1][5]["success"])
+    assert bool(out[-1][5]["returned_episode_success"]) == on_accept
     if on_accept:  # auto-reset: the next observation is a fresh episode's
         obs, state = out[-1][0], out[-1][1]
-        assert int(state.bolt.q[0]) == 0 and int(state.episode_length) == 0
+        assert int(state.env_state.bolt.q[0]) == 0 and int(state.episode_length) == 0
         np.testing.assert_array_equal(obs, env.reset(KEY)[0])
         assert float(out[-1][5]["returned_episode_return"]) == 1.0
         assert int(out[-1][5]["returned_episode_length"]) == 6
@@ -150,7 +158,7 @@ def test_goal_on_truncation_step_counts(jit):
     out = run_actions(env, [RIGHT, RIGHT, BEEP, RIGHT], params, jit=jit)
     obs, state, r, term, trunc, info = out[2]
     assert trunc and not term and r == 1.0
-    assert bool(info["returned_episode"]) and bool(info["goal_reached"][0])
+    assert bool(info["goal_reached"][0]) and bool(info["success"]) and not bool(info["failure"])
     np.testing.assert_array_equal(info["fluents"], [True, False])
     np.testing.assert_array_equal(info["dfa_state"], [1])
     # the final observation is the accepting one, the returned one a fresh episode's
@@ -179,6 +187,8 @@ def test_multiple_goals():
     assert [o[3] for o in out] == [False, False, False, True]
     np.testing.assert_array_equal(out[0][5]["goal_reached"], [False, True])
     np.testing.assert_array_equal(out[3][5]["goal_reached"], [True, True])
+    # success: all goals accepting at once
+    assert [bool(o[5]["success"]) for o in out] == [False, False, False, True]
     # observation = position one-hot, then the one-hot of each DFA state
     np.testing.assert_array_equal(out[2][0], [0, 0, 1, 1, 0, 0, 1])
 
@@ -282,7 +292,6 @@ def product_q_values(bolt: RestrainingBolt, gamma: float, iters: int = 400) -> n
             s = BoltEnvState(
                 env_state=CorridorState(jnp.int32(p), jnp.int32(0), jnp.int32(0)),
                 bolt=BoltState(jnp.array([q], jnp.int32), jnp.array([False])),
-                episode_return=jnp.float32(0), episode_length=jnp.int32(0),
             )
             for a in range(3):
                 _, s2, r, te, _ = step(KEY, s, a, params)
@@ -395,3 +404,97 @@ def test_shaping_mode_validation():
         RestrainingBolt([(a_then_b(), 1.0)], fail_reward=float("nan"))
     assert RestrainingBolt([(a_then_b(), 1.0)], shaping=True).shaping == "potential"
     assert RestrainingBolt([(a_then_b(), 1.0)], shaping=False).shaping == "none"
+
+
+# ------------------------------------------------------------------------------ info keys
+
+BOLT_INFO = {"fluents", "dfa_state", "goal_reached", "success", "failed", "failure", "goal_reward",
+             "shaping", "unshaped_reward", "terminated", "truncated"}
+
+
+def test_info_keys_and_state_hold_no_episode_statistics():
+    """The bolt's info keys (statistics are LogWrapper's), with ``success`` = all goals
+    accepting and ``failure`` = ``failed``, on ``step`` and on ``step_env``."""
+    env = BoltWrapper(Corridor(), RestrainingBolt([(a_then_b(), 1.0)], terminate_on="never"))
+    out = run_actions(env, [BEEP, RIGHT])  # b first: a_then_b's sink
+    assert set(out[0][5]) == BOLT_INFO | {"final_observation"}
+    assert [f.name for f in dataclasses.fields(BoltEnvState)] == ["env_state", "bolt"]
+    for o in out:
+        assert bool(o[5]["failure"]) == bool(o[5]["failed"]) is True
+        assert not bool(o[5]["success"])
+        assert o[5]["success"].dtype == o[5]["failure"].dtype == jnp.bool_
+    params = env.default_params
+    _, s = env.reset_env(KEY, params)
+    for a in ACCEPT_SEQ:
+        _, s, _, _, info = env.step_env(KEY, s, a, params)
+    assert set(info) == BOLT_INFO
+    assert bool(info["success"]) and not bool(info["failure"])
+
+
+# ------------------------------------------------------------------------------ brax fail reward
+
+
+@struct.dataclass
+class _FlState:
+    fluents: jax.Array
+    time: jax.Array
+
+
+def _brax_corridor():
+    """A brax env whose action is the fluent valuation ``(a, b)`` (``> 0.5``), reward 0 (as the
+    corridor's)."""
+    from brax.envs.base import Env, State
+
+    class BraxFluents(Env):
+        fluent_names = ("a", "b")
+        observation_size = 2
+        action_size = 2
+        backend = "jnp"
+
+        def reset(self, rng):
+            ps = _FlState(jnp.zeros(2, bool), jnp.int32(0))
+            return State(ps, jnp.zeros(2), jnp.float32(0), jnp.float32(0), {}, {})
+
+        def step(self, state, action):
+            ps = _FlState(action > 0.5, state.pipeline_state.time + 1)
+            return state.replace(pipeline_state=ps, reward=jnp.float32(0.0))
+
+        def fluents(self, state):
+            return state.pipeline_state.fluents
+
+    return BraxFluents()
+
+
+@pytest.mark.parametrize("shaping", ["none", "progress", "potential"])
+def test_brax_wrapper_pays_the_bolts_fail_reward_exactly_once(shaping):
+    """The fail reward is the RestrainingBolt's, paid once on entering the sink (it was paid
+    twice when the brax wrapper had its own as well); rewards equal the grid BoltWrapper's."""
+    from rbil_jax.bolt import BraxBoltWrapper
+
+    bolt = RestrainingBolt([(a_then_b(), 1.0)], shaping=shaping, terminate_on="accept",
+                           fail_reward=-3.0)
+    env = BraxBoltWrapper(_brax_corridor(), bolt)
+    grid = BoltWrapper(Corridor(), bolt)
+    gp = grid.default_params
+    _, gs = grid.reset_env(KEY, gp)
+    s = env.reset(KEY)
+    step = jax.jit(env.step)
+    # b before a enters the sink; it stays there (terminate_on="accept": no termination)
+    fluents = [(0, 0), (0, 1), (0, 1), (0, 0), (0, 0), (1, 0)]
+    grid_actions = [LEFT, BEEP, BEEP, RIGHT, RIGHT, BEEP]  # the same fluents in the corridor
+    bolt_rewards, failed_steps = [], []
+    for f, a in zip(fluents, grid_actions, strict=True):
+        s = step(s, jnp.array(f, jnp.float32))
+        _, gs, gr, _, ginfo = grid.step_env(KEY, gs, a, gp)
+        np.testing.assert_array_equal(ginfo["fluents"], np.array(f, bool))
+        assert np.float32(s.reward) == np.float32(gr)  # the same float32 arithmetic
+        bolt_rewards.append(float(s.metrics["goal_reward"]))
+        failed_steps.append(float(s.metrics["bolt_failed"]))
+        assert not bool(s.done)
+    assert bolt_rewards == [0.0, -3.0, 0.0, 0.0, 0.0, 0.0]
+    assert failed_steps == [0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    if shaping == "none":  # the step into the sink pays -3 once, not -6
+        s2 = step(step(env.reset(KEY), jnp.zeros(2)), jnp.array([0.0, 1.0]))
+        assert float(s2.reward) == -3.0
+    with pytest.raises(TypeError):
+        BraxBoltWrapper(_brax_corridor(), bolt, fail_reward=-3.0)  # the removed second one
