@@ -311,6 +311,9 @@ GOALS: list[tuple[str, str, str]] = [
     ("lstar_vs_aalpy", "dfa_learning", "our L* faster than AALpy's L* (same open oracle)"),
     ("env_vs_gymnax", "env_throughput",
      "breakout-ball >= 2x gymnax Breakout-MinAtar env steps/s"),
+    ("bolt_env_overhead", "env_throughput",
+     "restraining bolt <= 1.10x the bare env's time in a raw rollout (breakout-ball, 4096 envs x "
+     "128 steps, random actions, taking turns)"),
     ("ppo_vs_purejaxrl", "ppo_throughput",
      "our PPO >= 1.2x PureJaxRL env steps/s at equal return (Breakout-MinAtar)"),
     ("bolt_overhead", "ppo_throughput", "restraining-bolt overhead on PPO steps/s <= 10%"),
@@ -336,6 +339,8 @@ GOAL_TEXT = {gid: text for gid, _, text in GOALS}
 PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
 # a PPO run's final return counts as "equal" to PureJaxRL's when at least this fraction of it
 EQUAL_RETURN_FRACTION = 0.9
+# the bolted breakout-ball's raw rollout time over the bare env's, at most (bolt_env_overhead)
+BOLT_ENV_OVERHEAD_MAX = 1.10
 
 
 def goal(gid: str, figure: str, met: bool | None, **extra: Any) -> dict[str, Any]:
@@ -412,17 +417,40 @@ def _goals_dfa(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _goals_env(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """``env_vs_gymnax``, and ``bolt_env_overhead`` for results that measured it."""
+    out = [_goal_env_vs_gymnax(r)]
+    if r.get("bolt_overhead"):
+        out.append(_goal_bolt_env_overhead(r["bolt_overhead"]))
+    return out
+
+
+def _goal_env_vs_gymnax(r: dict[str, Any]) -> dict[str, Any]:
     envs = r.get("envs", {})
     ours, ref = envs.get("breakout-ball"), envs.get("gymnax Breakout-MinAtar")
     if r.get("ratio") is None or not ours or not ref:
-        return [goal("env_vs_gymnax", "not measured (gymnax or breakout-ball missing)", None)]
+        return goal("env_vs_gymnax", "not measured (gymnax or breakout-ball missing)", None)
     lo = ours["steps_per_s_min"] / ref["steps_per_s_max"]
     hi = ours["steps_per_s_max"] / ref["steps_per_s_min"]
-    return [goal("env_vs_gymnax",
-                 f"{r['ratio']:.2f}x ({ours['steps_per_s_median']:.3g} vs "
-                 f"{ref['steps_per_s_median']:.3g} steps/s median; range {lo:.2f}–{hi:.2f}x; "
-                 f"{r.get('num_envs')} envs x {r.get('num_steps')} steps)",
-                 r["ratio"] >= 2.0, value=r["ratio"])]
+    return goal("env_vs_gymnax",
+                f"{r['ratio']:.2f}x ({ours['steps_per_s_median']:.3g} vs "
+                f"{ref['steps_per_s_median']:.3g} steps/s median; range {lo:.2f}–{hi:.2f}x; "
+                f"{r.get('num_envs')} envs x {r.get('num_steps')} steps)",
+                r["ratio"] >= 2.0, value=r["ratio"])
+
+
+def _goal_bolt_env_overhead(b: dict[str, Any]) -> dict[str, Any]:
+    """From ``env_throughput``'s ``bolt_overhead``: the larger of the two readings' ratios."""
+    parts = []
+    for reading in ("obs_read", "obs_dropped"):
+        x, bare = b[reading]["bolted"], b[reading]["bare"]
+        per = x["round_ratios"]
+        parts.append(f"{reading} {x['ratio']:.3f}x ({1e3 * bare['seconds_median']:.3g} -> "
+                     f"{1e3 * x['seconds_median']:.3g} ms; per round "
+                     f"{x['round_ratio_median']:.3f}x, {min(per):.2f}-{max(per):.2f}x)")
+    return goal("bolt_env_overhead",
+                f"{b['ratio']:.3f}x: " + "; ".join(parts)
+                + f"; {b['num_envs']} envs x {b['num_steps']} steps, {b['rounds']} rounds",
+                b["ratio"] <= BOLT_ENV_OVERHEAD_MAX, value=b["ratio"])
 
 
 def _steps_range(x: dict[str, Any]) -> str:
