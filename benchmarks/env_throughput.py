@@ -328,9 +328,12 @@ def markdown(result: dict, machine: dict) -> str:
         verdict += (
             f" (bare transitions, no auto-reset and no policy: {result['ratio_step_env']:.2f}x)"
         )
-    cmd = "python -m benchmarks.env_throughput" + (
-        " --smoke" if result.get("smoke") else " --quick" if result["quick"] else "")
+    mode = "smoke" if result.get("smoke") else "quick" if result["quick"] else "full"
+    cmd = "python -m benchmarks.env_throughput" + {"smoke": " --smoke", "quick": " --quick"}.get(
+        mode, "")
     bolt = result.get("bolt_overhead")
+    if bolt and bolt["rounds"] != BOLT_SIZES[mode][2]:
+        cmd += f" --rounds {bolt['rounds']}"
     return "\n".join([
         "## Environment throughput",
         "",
