@@ -315,8 +315,8 @@ def test_brax_bolt_agrees_with_grid_bolt(seed, terminate_on, shaping):
 
 
 def test_fail_reward_is_paid_once_on_entering_the_sink():
-    bolt = RestrainingBolt([(RGB, 1.0)], shaping=False, terminate_on="accept")
-    env = BraxBoltWrapper(ContinuousSapientino(), bolt, fail_reward=-3.0)
+    bolt = RestrainingBolt([(RGB, 1.0)], shaping=False, terminate_on="accept", fail_reward=-3.0)
+    env = BraxBoltWrapper(ContinuousSapientino(), bolt)
     s = env.reset(KEY)
     s = jax.jit(env.step)(s, act(beep=1.0))  # bad beep on the blank start cell
     assert bool(s.info["bolt_failed"]) and not bool(s.done)  # "accept" mode: no termination
@@ -325,7 +325,7 @@ def test_fail_reward_is_paid_once_on_entering_the_sink():
     s = jax.jit(env.step)(s, act())
     assert float(s.reward) == pytest.approx(-0.01)
     with pytest.raises(ValueError, match="fail_reward"):
-        BraxBoltWrapper(ContinuousSapientino(), bolt, fail_reward=float("nan"))
+        RestrainingBolt([(RGB, 1.0)], fail_reward=float("nan"))
     with pytest.raises(ValueError, match="differ from the env"):
         BraxBoltWrapper(ContinuousSapientino(), bolt, fluent_names=("a",))
     with pytest.raises(ValueError, match="not fluents of the environment"):

@@ -307,8 +307,11 @@ class _Breakout(Environment):
         move = (action == RIGHT).astype(jnp.int32) - (action == LEFT).astype(jnp.int32)
         return jnp.clip(paddle + move, 0, self.width - self.paddle_width)
 
-    def _events(self, before: jax.Array, after: jax.Array) -> jax.Array:
-        return jnp.logical_and(jnp.any(before, axis=0), jnp.logical_not(jnp.any(after, axis=0)))
+    def _events(self, before: jax.Array, col_hot: jax.Array, hit: jax.Array) -> jax.Array:
+        """``bool[cols]``: the column emptied by a step that removes at most one brick, in the
+        ``col_hot`` column when ``hit``: it held exactly that one brick before."""
+        last = jnp.sum(jnp.logical_and(before, col_hot[None, :])) == 1
+        return col_hot & jnp.logical_and(hit, last)
 
     def _initial_bricks(self) -> jax.Array:
         return jnp.ones((self.rows, self.cols), dtype=jnp.bool_)
@@ -435,7 +438,7 @@ class BreakoutBullets(_Breakout):
             bullet_y=jnp.where(active, by, state.bullet_y),
             bullet_active=jnp.logical_and(active, jnp.logical_not(gone)),
             bricks=bricks,
-            events=self._events(state.bricks, bricks),
+            events=self._events(state.bricks, col_hot, hit),
             time=state.time + 1,
         )
         reward = (
@@ -552,7 +555,7 @@ class BreakoutBall(_Breakout):
             ball_dx=jnp.where(on_paddle, self.paddle_dx(offset), dx),
             ball_dy=jnp.where(blocked, -dy, dy),
             bricks=bricks,
-            events=self._events(state.bricks, bricks),
+            events=self._events(state.bricks, col_hot, hit_brick),
             time=state.time + 1,
         )
         reward = (
