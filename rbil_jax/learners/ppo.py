@@ -222,7 +222,7 @@ class TrainResult:
 
 
 class Trainer(NamedTuple):
-    """What :func:`make_train` returns.
+    """What :func:`make_train` returns (every learner's trainer has these fields).
 
     Attributes:
       init: ``init(key) -> RunnerState`` (raw ``uint32[2]`` or typed key).
@@ -230,12 +230,17 @@ class Trainer(NamedTuple):
         (:data:`METRIC_NAMES`, each a scalar); jittable, scannable.
       train: ``train(key) -> TrainResult``: ``init`` then ``config.num_updates`` updates.
       network: the flax :class:`~rbil_jax.learners.networks.ActorCritic`.
+      policy: ``policy(runner) -> params``, the policy's parameters in a runner state.
+      actor: ``actor(params, greedy) -> act(key, obs [N, D]) -> int32[N]``, the policy as an
+        actor (sampled, or argmax with ``greedy``).
     """
 
     init: Callable[[jax.Array], RunnerState]
     update: Callable[[RunnerState], tuple[RunnerState, dict[str, jax.Array]]]
     train: Callable[[jax.Array], TrainResult]
     network: ActorCritic
+    policy: Callable[[RunnerState], Any]
+    actor: Callable[[Any, bool], Callable[[jax.Array, jax.Array], jax.Array]]
 
 
 METRIC_NAMES = (
@@ -691,7 +696,9 @@ def make_train(
                                        length=config.num_updates)
         return TrainResult(runner_state=runner, metrics=metrics)
 
-    return Trainer(init=init, update=update, train=train, network=setup.network)
+    return Trainer(init=init, update=update, train=train, network=setup.network,
+                   policy=lambda runner: runner.train_state.params,
+                   actor=lambda p, greedy=False: actor(setup.network, p, greedy))
 
 
 def make_train_seeds(

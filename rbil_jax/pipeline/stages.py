@@ -30,7 +30,7 @@ from rbil_jax.envs.base import Task, make
 from rbil_jax.pipeline import rollout as ro
 from rbil_jax.pipeline.config import ImitationConfig, learner_overrides, ppo_config
 from rbil_jax.pipeline.games import get_game
-from rbil_jax.pipeline.training import train_ppo
+from rbil_jax.pipeline.training import train_chunked
 
 Progress = Callable[[str], None] | None
 
@@ -127,17 +127,16 @@ def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
 
 def _train_bolted(cfg: ImitationConfig, env_name: str, overrides: dict, dfa: DFA, key,
                   checkpoint: Path | None, progress: Progress, label: str) -> Trained:
-    from rbil_jax.learners.networks import make_network
-    from rbil_jax.learners.ppo import actor
+    from rbil_jax.learners.ppo import make_train
 
     env, params = make(env_name, **cfg.env_kwargs)
     pcfg = ppo_config(env_name, overrides, cfg.quick)
     benv = bolted(env, dfa, cfg, pcfg.gamma)
-    policy, metrics = train_ppo(benv, params, pcfg, key, checkpoint, cfg.chunk_updates,
-                                progress, label)
-    network = make_network(pcfg.network, int(benv.action_space(params).n), benv)
+    trainer = make_train(pcfg, benv, params)
+    policy, metrics = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
+                                    cfg.chunk_updates, progress, label)
     return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
-                   lambda greedy: actor(network, policy, greedy), pcfg.env_steps)
+                   lambda greedy: trainer.actor(policy, greedy), pcfg.env_steps)
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,

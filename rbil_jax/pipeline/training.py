@@ -1,4 +1,4 @@
-"""PPO in chunks of updates, checkpointed after each chunk and resumable."""
+"""A learner's training in chunks of updates, checkpointed after each chunk and resumable."""
 
 from __future__ import annotations
 
@@ -11,31 +11,34 @@ import jax
 import numpy as np
 
 from rbil_jax.io import atomic_write_bytes
-from rbil_jax.learners.ppo import PPOConfig, check_finite, make_train, run_updates
+from rbil_jax.learners.ppo import check_finite
 
 
-def train_ppo(
-    env: Any,
-    params: Any,
-    config: PPOConfig,
+def train_chunked(
+    trainer: Any,
+    num_updates: int,
     key: jax.Array,
     checkpoint: Path | None = None,
     chunk_updates: int = 20,
     progress: Callable[[str], None] | None = None,
     label: str = "",
 ) -> tuple[Any, dict[str, np.ndarray]]:
-    """Train PPO in chunks of ``chunk_updates`` updates, checkpointing the runner and the
-    metrics so far after each chunk (one msgpack file, written atomically) and resuming from
-    ``checkpoint`` when it exists.
+    """Run ``num_updates`` updates of a learner's ``trainer`` (``init``, ``update``,
+    ``policy``: :class:`rbil_jax.learners.ppo.Trainer`'s fields) in chunks of
+    ``chunk_updates``, checkpointing the runner and the metrics so far after each chunk (one
+    msgpack file, written atomically) and resuming from ``checkpoint`` when it exists.
 
     Returns:
       ``(policy params, metrics)``: numpy metrics, one row per update, the same as
-      ``make_train(config, env, params).train(key)`` gives in one call.
+      ``trainer.train(key)`` gives in one call.
     """
-    trainer = make_train(config, env, params)
-    n_total = config.num_updates
+    n_total = int(num_updates)
     chunk = max(1, min(chunk_updates, n_total))
-    run = jax.jit(lambda r, n: run_updates(trainer, r, n), static_argnums=1)
+
+    def scan(runner: Any, n: int):
+        return jax.lax.scan(lambda r, _: trainer.update(r), runner, None, length=n)
+
+    run = jax.jit(scan, static_argnums=1)
     runner = jax.jit(trainer.init)(key)
     metrics: list[dict[str, np.ndarray]] = []
     if checkpoint is not None and checkpoint.exists():
@@ -53,7 +56,7 @@ def train_ppo(
             save_run(checkpoint, runner, concat(metrics))
         if progress is not None:
             progress(_line(label, done, n_total, m, time.perf_counter() - t0))
-    return runner.train_state.params, concat(metrics)
+    return trainer.policy(runner), concat(metrics)
 
 
 def _line(label: str, done: int, total: int, m: dict[str, np.ndarray], seconds: float) -> str:
