@@ -2,10 +2,11 @@
 
 Subcommands:
 
-- ``rbil run GAME [--out DIR] [--seed N] [--task NAME] [--algorithm ...] [--oracle ...]
-  [--passive ...] [--trace-stop ...] [--prefixes | --no-prefixes] [--learner grid|continuous]
-  [--episodes N] [--quick] [--resume] [--traces FILE] [--dfa FILE]``: the whole imitation
-  pipeline (:mod:`rbil_jax.pipeline`);
+- ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
+  [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
+  --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
+  [--traces FILE] [--dfa FILE] [--import MODULE]``: the whole imitation pipeline
+  (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that registers games first;
 - ``rbil learn TRACES.json [--algorithm ...] [--oracle ...] [--passive ...] [--out FILE]``:
   learn a DFA from a trace file;
 - ``rbil compile FORMULA --fluents a,b,c [--ldlf] [--dot FILE] [--json FILE] [--trace T]``;
@@ -98,8 +99,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rbil_jax.pipeline.run import check_resume
     from rbil_jax.pipeline.stages import check_fluents, true_task
 
+    _import_modules(args.imports)
     options = {"seed": args.seed, "quick": args.quick}
-    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner"):
+    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
     if args.prefixes is not None:
@@ -130,6 +132,17 @@ def cmd_run(args: argparse.Namespace) -> int:
             learned_dfa=dfa)
     print(f"wrote {out}/report.json")
     return 0
+
+
+def _import_modules(names: list[str] | None) -> None:
+    """Import each module of ``--import`` (one that registers games)."""
+    import importlib
+
+    for name in names or []:
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # noqa: BLE001 - any failure to import is the user's input
+            raise UsageError(f"--import {name}: {type(e).__name__}: {e}") from e
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
@@ -167,10 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
         TRACE_STOPS,
         ImitationConfig,
     )
-    from rbil_jax.pipeline.games import GAMES
+    from rbil_jax.pipeline.games import games
 
+    GAMES = games()
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
-    r.add_argument("game", choices=sorted(GAMES))
+    r.add_argument("game", help=f"a registered game ({', '.join(sorted(GAMES))}, or one that "
+                   "--import registers)")
     r.add_argument("--out", help="output folder (default runs/<game>-<time>)")
     r.add_argument("--seed", type=int, default=0)
     defaults = ImitationConfig()
@@ -196,6 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",
                    help="label whole episodes only")
     r.add_argument("--task", help="a task of the game (default: the game's)")
+    r.add_argument("--formula", help="the task as a formula over the game's fluents")
+    r.add_argument("--logic", choices=("ltlf", "ldlf"), help="the formula's logic (default ltlf)")
+    r.add_argument("--import", dest="imports", action="append", metavar="MODULE",
+                   help="import MODULE first (a module that registers games); repeatable")
     r.add_argument("--learner", choices=LEARNERS,
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")

@@ -19,6 +19,9 @@ def run_cli(args, capsys):
     "args,message",
     [
         (["run", "sapientino", "--task", "nope"], "unknown task 'nope'"),
+        (["run", "sapientino", "--formula", "F(red & F purple)"], "unknown atom 'purple'"),
+        (["run", "sapientino", "--formula", "<tt*; red", "--logic", "ldlf"], "LDLf syntax"),
+        (["run", "sapientino", "--import", "no_such_module_xyz"], "--import no_such_module"),
         (["run", "breakout", "--learner", "continuous"], "exists for sapientino only"),
         (["run", "sapientino", "--traces", "missing.json"], "cannot read"),
         (["learn", "missing.json"], "cannot read"),
@@ -33,11 +36,14 @@ def test_cli_bad_input_exits_2_and_writes_nothing(args, message, tmp_path, capsy
     assert list(tmp_path.iterdir()) == []
 
 
-def test_cli_unknown_game_and_algorithm_exit_2(capsys):
-    for args in (["run", "chess"], ["run", "sapientino", "--algorithm", "magic"]):
-        with pytest.raises(SystemExit) as e:
-            main(args)
-        assert e.value.code == 2
+def test_cli_unknown_game_and_algorithm_exit_2(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "chess", "--out", "o"]) == 2
+    assert "unknown game 'chess'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["run", "sapientino", "--algorithm", "magic"])
+    assert e.value.code == 2
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cli_rejects_a_dfa_over_other_fluents(tmp_path, capsys, monkeypatch):

@@ -188,24 +188,38 @@ def test_trace_stop_validation():
         ImitationConfig(trace_stop="never")
 
 
-def test_a_task_sets_its_learner_budget():
-    """A task's own learner overrides (``TASK_LEARNER_PPO``) reach the learner's PPOConfig
-    (get_gold: 6M steps over the preset's 3M), the quick budget wins over them, and the user's
-    ``learner_ppo`` wins over both; other tasks keep the preset."""
-    from rbil_jax.learners.presets import PRESETS
-    from rbil_jax.pipeline.config import learner_overrides, ppo_config
+def test_a_task_brings_its_env_overrides():
+    """Sapientino's seq4 needs four colours and Breakout's 4-column task four columns: the task
+    sets the envs' overrides, and the learner's env then has the task's fluents; one preset
+    (no per-task budget) serves every task of a game."""
+    from rbil_jax.pipeline.config import ppo_config
 
-    preset = PRESETS["minecraft-diff"].total_timesteps
+    cfg = ImitationConfig(game="sapientino", task="seq4")
+    assert cfg.env_kwargs == {"n_colors": 4}
+    env, _ = stages.get_game("sapientino").make_env("learner", cfg.env_kwargs)
+    assert env.fluent_names == ("red", "green", "blue", "pink", "bad_beep")
+    assert ImitationConfig(game="breakout", task="left_to_right4").env_kwargs == {"cols": 4}
+    steps = {t: ppo_config("minecraft-diff", ImitationConfig(game="minecraft", task=t)
+                           .learner_ppo, False).total_timesteps
+             for t in ("get_gold", "make_bridge")}
+    assert steps["get_gold"] == steps["make_bridge"]
 
-    def steps(**kw):
-        cfg = ImitationConfig(game="minecraft", **kw)
-        return ppo_config("minecraft-diff", learner_overrides(cfg), cfg.quick).total_timesteps
 
-    assert steps(task="get_gold") == 6_000_000 > preset
-    assert steps(task="make_bridge") == steps() == preset
-    assert steps(task="get_gold", quick=True) == steps(quick=True) < preset
-    assert steps(task="get_gold", learner_ppo={"total_timesteps": 123_456}) == 123_456
-    assert learner_overrides(ImitationConfig(game="sapientino")) == {}
+def test_a_formula_is_a_task():
+    """``formula`` (and ``logic``) give the task instead of a name, read over the game's
+    fluents; a formula over unknown fluents, a bad formula, a bad logic, or both a task and a
+    formula are refused naming the problem."""
+    cfg = ImitationConfig(game="sapientino", formula="<(!red)*; red; (!green)*; green>tt",
+                          logic="ldlf")
+    task, dfa = stages.true_task(cfg)
+    assert task.name == "formula" and task.fluents == ("red", "green", "blue", "bad_beep")
+    assert dfa.accepts([{"red"}, set(), {"green"}]) and not dfa.accepts([{"green"}])
+    for bad, match in ((dict(formula="F(red & F purple)"), "unknown atom 'purple'"),
+                       (dict(formula="F(red &"), "LTLf"),
+                       (dict(formula="F red", logic="ctl"), "unknown logic"),
+                       (dict(formula="F red", task="rgb"), "not both")):
+        with pytest.raises(ValueError, match=match):
+            ImitationConfig(game="sapientino", **bad)
 
 
 def test_a_craft_task_runs_on_the_craft_map():

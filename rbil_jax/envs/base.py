@@ -20,6 +20,7 @@ info``), ``fluents``, ``action_space``, ``observation_space``, ``render`` and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -256,7 +257,10 @@ def make(name: str, **overrides: Any) -> tuple[Environment, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-@struct.dataclass
+LOGICS = ("ltlf", "ldlf")
+
+
+@dataclasses.dataclass(frozen=True)
 class Task:
     """A game's task as an LTLf or LDLf formula over the game's fluents.
 
@@ -265,22 +269,31 @@ class Task:
       formula: the formula text (flloat / ltlf2dfa syntax).
       logic: ``"ltlf"`` or ``"ldlf"``.
       fluents: the fluent names the formula is read over, in bit order (= the env's
-        ``fluent_names``).
+        ``fluent_names`` under ``env_overrides``).
       description: one line for people.
+      env_overrides: ``make`` overrides the task needs in both variants (e.g. Sapientino's
+        ``n_colors`` for a longer sequence, Minecraft's ``map`` for the craft items).
     """
 
-    name: str = struct.field(pytree_node=False)
-    formula: str = struct.field(pytree_node=False)
-    logic: str = struct.field(pytree_node=False)
-    fluents: tuple[str, ...] = struct.field(pytree_node=False)
-    description: str = struct.field(pytree_node=False, default="")
+    name: str
+    formula: str
+    logic: str
+    fluents: tuple[str, ...]
+    description: str = ""
+    env_overrides: dict = dataclasses.field(default_factory=dict)
 
     def dfa(self):
-        """The minimal complete DFA of the formula (compiled on the host)."""
+        """The minimal complete DFA of the formula (compiled on the host).
+
+        Raises:
+          ValueError: an unknown logic, a formula that does not parse, or one over fluents
+            that are not the task's.
+        """
         from rbil_jax.automata.logic import compile_ldlf, compile_ltlf
 
-        if self.logic not in ("ltlf", "ldlf"):
-            raise ValueError(f"task {self.name!r}: logic must be 'ltlf' or 'ldlf'")
+        if self.logic not in LOGICS:
+            raise ValueError(f"task {self.name!r}: logic must be one of {list(LOGICS)}, got "
+                             f"{self.logic!r}")
         compile_fn = compile_ltlf if self.logic == "ltlf" else compile_ldlf
         return compile_fn(self.formula, self.fluents)
 

@@ -631,16 +631,19 @@ def left_to_right_formula(cols: int) -> str:
     return f"<{'; '.join(parts)}>tt"
 
 
-def left_to_right_task(cols: int = 3) -> Task:
-    """The Breakout task for ``cols`` columns (fluents ``c0..c{cols-1}``)."""
+def left_to_right_task(cols: int = 3, name: str = "left_to_right") -> Task:
+    """The Breakout task for ``cols`` columns (fluents ``c0..c{cols-1}``; the env's
+    ``cols`` set to match)."""
     return Task(
-        name="left_to_right",
+        name=name,
         formula=left_to_right_formula(cols),
         logic="ldlf",
         fluents=tuple(f"c{i}" for i in range(cols)),
-        description="remove the columns of bricks from left to right",
+        description=f"remove the {cols} columns of bricks from left to right",
+        env_overrides={} if cols == 3 else {"cols": cols},
     )
 
 
-TASKS: dict[str, Task] = {"left_to_right": left_to_right_task(3)}
+TASKS: dict[str, Task] = {"left_to_right": left_to_right_task(3),
+                          "left_to_right4": left_to_right_task(4, "left_to_right4")}
 DEFAULT_TASK = "left_to_right"

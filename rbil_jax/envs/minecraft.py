@@ -248,18 +248,15 @@ _TASK_SPECS: dict[str, tuple[str, tuple[str, ...], str]] = {
     ),
 }
 
-TASKS: dict[str, Task] = {
-    name: Task(name=name, formula=f, logic="ltlf", fluents=fl, description=d)
-    for name, (f, fl, d) in _TASK_SPECS.items()
-}
 #: the map each task is meant for (its ``fluents`` are that map's items)
 TASK_MAPS: dict[str, str] = {
     name: ("craft" if fl == _CRAFT else "default") for name, (_, fl, _) in _TASK_SPECS.items()
 }
-#: the pipeline learner's ``PPOConfig`` overrides per task (``rbil_jax.imitation
-#: .learner_overrides``): get_gold (a bridge, then the gold across it) stayed at 0.000 with the
-#: minecraft-diff preset's 3M steps and reached 1.000 with 6M (true DFA as bolt, seed 0)
-TASK_LEARNER_PPO: dict[str, dict] = {"get_gold": {"total_timesteps": 6_000_000}}
+TASKS: dict[str, Task] = {
+    name: Task(name=name, formula=f, logic="ltlf", fluents=fl, description=d,
+               env_overrides={} if TASK_MAPS[name] == "default" else {"map": TASK_MAPS[name]})
+    for name, (f, fl, d) in _TASK_SPECS.items()
+}
 DEFAULT_TASK = "make_bridge"
 
 

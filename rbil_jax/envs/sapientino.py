@@ -197,6 +197,11 @@ def sequence_task(colors: tuple[str, ...], name: str | None = None) -> Task:
     fluents = colors + ("bad_beep",)
     idle = "(" + " & ".join("!" + f for f in ("bad_beep",) + colors) + ")*"
     formula = "<" + f"{idle}; " + f"; {idle}; ".join(colors) + ">tt"
+    overrides: dict[str, Any] = {}
+    if colors != TASK_COLOR_ORDER[:3]:  # the env's default colours
+        overrides = {"n_colors": len(colors)}
+        if colors != TASK_COLOR_ORDER[: len(colors)]:
+            overrides["task_colors"] = colors
     return Task(
         name=name or "seq_" + "_".join(colors),
         formula=formula,
@@ -204,6 +209,7 @@ def sequence_task(colors: tuple[str, ...], name: str | None = None) -> Task:
         fluents=fluents,
         description=f"beep {', '.join(colors)} in this order, no bad beep nor other task "
         "colour in between",
+        env_overrides=overrides,
     )
 
 

@@ -1,4 +1,5 @@
-"""Env wrappers (gymnax >= 1.0 API): :class:`LogWrapper`, the episode statistics.
+"""Env wrappers (gymnax >= 1.0 API): :class:`LogWrapper`, the episode statistics, and
+:class:`Labelled`, the bolt's sensors on any env.
 
 PureJaxRL's ``LogWrapper``: the wrapper keeps the running return and length of each episode in
 its state and reports them in ``info`` on every step, so a trainer needs to know nothing about
@@ -10,6 +11,7 @@ without shaping), else the reward itself. Success and failure are read from the 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
@@ -99,3 +101,111 @@ class LogWrapper:
             "returned_episode_failure": done & jnp.asarray(info.get("failure", False), bool),
         }
         return obs, new_state, reward, terminated, truncated, info
+
+
+#: ``labeller(state, action, next_state, params) -> bool[k]``: the fluents of a transition
+Labeller = Callable[[Any, Any, Any, Any], jax.Array]
+
+
+@struct.dataclass
+class LabelledState:
+    """State of a :class:`Labelled` env: the wrapped env's state and ``fluents`` (``bool[k]``),
+    the fluents of the transition that led to it (all false after a reset)."""
+
+    env_state: Any
+    fluents: jax.Array
+
+
+class Labelled:
+    """Any gymnax-API env with the bolt's sensors: ``fluent_names`` and ``fluents(state)``.
+
+    Args:
+      env: the wrapped env (``reset_env``, ``step_env`` returning ``(obs, state, reward,
+        terminated, info)``, ``default_params``; gymnax's envs, ours, a third party's).
+      fluent_names: the names of the ``k`` fluents, in bit order.
+      labeller: ``labeller(state, action, next_state, params) -> bool[k]``, jittable; ``None``
+        reads ``info["fluents"]`` of the wrapped ``step_env`` instead.
+
+    ``step_env`` / ``reset_env`` keep the transition's fluents in the state
+    (:class:`LabelledState`); ``step`` / ``reset`` auto-reset as :class:`rbil_jax.envs.base
+    .Environment` does, with ``info["fluents"]`` the fluents of the transition taken.
+    ``is_truncated`` is the wrapped env's (or ``time >= max_steps_in_episode`` when it has
+    none); the spaces, ``default_params`` and everything else pass through, ``render`` on the
+    wrapped state.
+    """
+
+    def __init__(self, env: Any, fluent_names: Sequence[str], labeller: Labeller | None = None):
+        names = tuple(fluent_names)
+        if not names or len(set(names)) != len(names) or not all(
+                isinstance(f, str) and f for f in names):
+            raise ValueError(f"fluent names must be distinct non-empty strings, got {names}")
+        self._env = env
+        self.fluent_names = names
+        self.labeller = labeller
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "_env":
+            raise AttributeError(name)
+        return getattr(self._env, name)
+
+    @property
+    def name(self) -> str:
+        return getattr(self._env, "name", type(self._env).__name__)
+
+    @property
+    def env(self) -> Any:
+        return self._env
+
+    def _params(self, params: Any) -> Any:
+        return self._env.default_params if params is None else params
+
+    def reset_env(self, key: jax.Array, params: Any) -> tuple[Any, LabelledState]:
+        obs, state = self._env.reset_env(key, params)
+        return obs, LabelledState(state, jnp.zeros(len(self.fluent_names), bool))
+
+    def step_env(self, key: jax.Array, state: LabelledState, action: jax.Array, params: Any):
+        obs, nxt, reward, terminated, info = self._env.step_env(key, state.env_state, action,
+                                                                 params)
+        if self.labeller is None:
+            fl = info["fluents"]
+        else:
+            fl = self.labeller(state.env_state, action, nxt, params)
+        return obs, LabelledState(nxt, fl), reward, terminated, {**info, "fluents": fl}
+
+    def fluents(self, state: LabelledState) -> jax.Array:
+        """``bool[k]``: the fluents of the transition that led to ``state``."""
+        return state.fluents
+
+    def is_truncated(self, state: LabelledState, params: Any) -> jax.Array:
+        inner = getattr(self._env, "is_truncated", None)
+        if inner is not None:
+            return jnp.asarray(inner(state.env_state, params), bool)
+        limit = getattr(params, "max_steps_in_episode", None)
+        time = getattr(state.env_state, "time", None)
+        if limit is None or time is None:
+            return jnp.bool_(False)
+        return time >= limit
+
+    def render(self, state: LabelledState, params: Any = None) -> Any:
+        return self._env.render(state.env_state, self._params(params))
+
+    @partial(jax.jit, static_argnums=(0,))
+    def reset(self, key: jax.Array, params: Any = None) -> tuple[Any, LabelledState]:
+        return self.reset_env(key, self._params(params))
+
+    @partial(jax.jit, static_argnums=(0,))
+    def step(self, key: jax.Array, state: LabelledState, action: jax.Array, params: Any = None):
+        """One auto-resetting transition: ``(obs, state, reward, terminated, truncated,
+        info)``; ``info["final_observation"]`` is the observation before a reset."""
+        params = self._params(params)
+        key_step, key_reset = jax.random.split(key)
+        obs_st, st, reward, terminated, info = self.step_env(key_step, state, action, params)
+        terminated = jnp.asarray(terminated, bool)
+        truncated = jnp.logical_and(jnp.logical_not(terminated), self.is_truncated(st, params))
+        done = jnp.logical_or(terminated, truncated)
+        obs_re, st_re = self.reset_env(key_reset, params)
+        state_out = jax.tree.map(lambda r, s: jax.lax.select(done, r, s), st_re, st)
+        obs_out = jax.tree.map(lambda r, s: jax.lax.select(done, r, s), obs_re, obs_st)
+        info = {**info, "terminated": terminated, "truncated": truncated,
+                "final_observation": obs_st}
+        return obs_out, state_out, reward, terminated, truncated, info

@@ -3,6 +3,9 @@
 Chosen with the pipeline's bolt (progress shaping, goal reward 30, terminate on accept),
 judged by the true DFA; ``benchmarks/presets.py`` measures each preset and the ablation of the
 variant-B pieces (per-DFA-state heads, the uniform term), figures in ``benchmarks/RESULTS.md``.
+``total_timesteps`` is a maximum: the pipeline stops earlier once training success stops
+rising (:class:`rbil_jax.pipeline.training.Budget`), so one preset serves every task of a
+game's family.
 The variant-B learners (turning robots, a ball) need both pieces; breakout-ball also needs
 precise aiming (a small entropy bonus and uniform term, a polishing phase) and a novelty bonus
 to find its longest plans.
@@ -27,13 +30,13 @@ def _grid(**kw: Any) -> PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "sapientino-omni": _grid(total_timesteps=1_000_000, ent_coef=0.05, network=_WIDE),
-    "sapientino-diff": _grid(total_timesteps=2_000_000, ent_coef=0.05, network=_HEADS,
+    "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_WIDE),
+    "sapientino-diff": _grid(total_timesteps=8_000_000, ent_coef=0.05, network=_HEADS,
                              uniform_coef=0.03),
-    "minecraft-teleport": _grid(total_timesteps=400_000, ent_coef=0.03, network=_WIDE),
-    "minecraft-diff": _grid(total_timesteps=3_000_000, ent_coef=0.05, network=_HEADS,
+    "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_WIDE),
+    "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
                             uniform_coef=0.03),
-    "breakout-bullets": _grid(total_timesteps=1_000_000, ent_coef=0.03, network=_WIDE),
+    "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_WIDE),
     "breakout-ball": _grid(total_timesteps=20_000_000, ent_coef=0.003, network=_HEADS,
                            uniform_coef=0.01, polish=Polish(share=0.2),
                            novelty=Novelty(coef=4.0)),

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from typing import Any
 
 from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
 from rbil_jax.bolt import SHAPING_MODES
+from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
 from rbil_jax.learners.presets import preset, with_overrides
 from rbil_jax.pipeline.games import get_game
@@ -32,8 +34,10 @@ class ImitationConfig:
     """Everything that determines a run: with the seed, the same config gives the same report.
 
     Attributes:
-      game: a registered game (:data:`rbil_jax.pipeline.games.GAMES`).
+      game: a registered game (:func:`rbil_jax.pipeline.games.register_game`).
       task: a task name of the game (``None``: its default).
+      formula, logic: a task given as a formula instead (``logic`` ``"ltlf"`` or ``"ldlf"``),
+        over the game's fluents; ``task`` must then be ``None``.
       seed: the run's seed (expert, traces, learner and evaluation keys derive from it).
       algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
       prefixes: label every prefix of each episode too.
@@ -55,10 +59,14 @@ class ImitationConfig:
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_ppo, learner_ppo: ``PPOConfig`` overrides on the env's preset
-        (:func:`rbil_jax.learners.presets.with_overrides`; ``learner_ppo`` also over the
-        task's own, :func:`learner_overrides`).
+        (:func:`rbil_jax.learners.presets.with_overrides`), over the game's own
+        (``Game.defaults``).
       env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``), on top of
         what the task needs (:attr:`env_kwargs`).
+      target_success, patience: when expert and learner stop training before their preset's
+        maximum (:class:`rbil_jax.pipeline.training.Budget`): the training goal success over
+        the last window of updates reaches ``target_success``, or it has not risen for a
+        ``patience`` share of the maximum updates.
       quick: tiny budgets (:data:`QUICK`, :data:`QUICK_PPO`), for tests and smoke runs.
       chunk_updates: PPO updates between checkpoints.
       learner: ``"grid"`` (the game's variant B, PPO) or ``"continuous"`` (sapientino only:
@@ -70,12 +78,15 @@ class ImitationConfig:
     record.
 
     Raises:
-      ValueError: an unknown game, task or choice (the valid ones named), a count below 1, a
-        share outside ``[0, 1]``.
+      ValueError: an unknown game, task or choice (the valid ones named), a formula that does
+        not parse or is over fluents the game lacks, a count below 1, a share outside
+        ``[0, 1]``.
     """
 
     game: str = "sapientino"
     task: str | None = None
+    formula: str | None = None
+    logic: str = "ltlf"
     seed: int = 0
     algorithm: str | None = None
     oracle: str | None = None
@@ -94,6 +105,8 @@ class ImitationConfig:
     expert_ppo: dict = dataclasses.field(default_factory=dict)
     learner_ppo: dict = dataclasses.field(default_factory=dict)
     env_overrides: dict = dataclasses.field(default_factory=dict)
+    target_success: float = 0.97
+    patience: float = 0.3
     quick: bool = False
     chunk_updates: int = 20
     learner: str = "grid"
@@ -103,12 +116,16 @@ class ImitationConfig:
         for name, value in LEARNING_DEFAULTS.items():  # None: the game's default
             if getattr(self, name) is None:
                 object.__setattr__(self, name, game.defaults.get(name, value))
+        for name in ("expert_ppo", "learner_ppo"):  # the user's over the game's
+            object.__setattr__(self, name, {**game.defaults.get(name, {}), **getattr(self, name)})
         if self.quick:
             for name, cap in QUICK.items():
                 object.__setattr__(self, name, min(cap, getattr(self, name)))
-        tasks = game.tasks()
-        if self.task is not None and self.task not in tasks:
-            raise ValueError(f"unknown task {self.task!r} for {self.game}; valid: {sorted(tasks)}")
+        if self.formula is not None and self.task is not None:
+            raise ValueError("give a task name or a formula, not both")
+        if self.logic not in LOGICS:
+            raise ValueError(f"unknown logic {self.logic!r}; valid: {list(LOGICS)}")
+        self.task_spec.dfa()  # an unknown task, a bad formula, unknown fluents: ValueError
         for name, valid in (("algorithm", ALGORITHMS), ("oracle", ORACLES),
                             ("passive", PASSIVE), ("shaping", SHAPING_MODES),
                             ("trace_stop", TRACE_STOPS), ("terminate_on", TERMINATIONS),
@@ -120,19 +137,42 @@ class ImitationConfig:
         for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("epsilon", "random_share"):
+        for name in ("epsilon", "random_share", "target_success", "patience"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
+    @functools.cached_property
+    def task_spec(self) -> Task:
+        """The run's task: the game's ``task`` (its default when ``None``), or ``formula``
+        read over the fluents of the game's envs (under ``env_overrides``), named
+        ``"formula"``.
+
+        Raises:
+          ValueError: an unknown task name.
+        """
+        game = get_game(self.game)
+        if self.formula is None:
+            return game.task(self.task)
+        env, _ = game.make_env("expert", self.env_overrides)
+        return Task(name="formula", formula=self.formula, logic=self.logic,
+                    fluents=tuple(env.fluent_names), description="given as a formula")
+
     @property
     def task_name(self) -> str:
-        return self.task or get_game(self.game).default_task()
+        return self.task_spec.name
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
-        """``make`` overrides of both variants: what the task needs (e.g. ``map="craft"`` for
-        Minecraft's craft tasks), then ``env_overrides`` (which win)."""
-        return {**get_game(self.game).task_env_overrides(self.task_name), **self.env_overrides}
+        """``make`` overrides of both variants: what the task needs (e.g. ``n_colors=4`` for
+        Sapientino's ``seq4``), then ``env_overrides`` (which win)."""
+        return {**self.task_spec.env_overrides, **self.env_overrides}
+
+    @property
+    def budget(self):
+        """The :class:`~rbil_jax.pipeline.training.Budget` of expert and learner training."""
+        from rbil_jax.pipeline.training import Budget
+
+        return Budget(target=self.target_success, patience=self.patience)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -153,10 +193,3 @@ def ppo_config(env_name: str, overrides: dict, quick: bool) -> PPOConfig:
     if quick:
         base = base.replace(**QUICK_PPO)
     return with_overrides(base, overrides)
-
-
-def learner_overrides(cfg: ImitationConfig) -> dict[str, Any]:
-    """The learner's ``PPOConfig`` overrides: the task's own (``Game.task_learner_ppo``; not
-    with ``cfg.quick``, whose tiny budget wins), then ``cfg.learner_ppo`` over them."""
-    task = {} if cfg.quick else get_game(cfg.game).task_learner_ppo(cfg.task_name)
-    return {**task, **cfg.learner_ppo}

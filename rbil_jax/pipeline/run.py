@@ -176,7 +176,7 @@ def imitate(
     data: dict[str, Any] = {
         "game": cfg.game,
         "task": {"name": task.name, "formula": task.formula, "logic": task.logic,
-                 "fluents": list(task.fluents)},
+                 "fluents": list(task.fluents), "env_overrides": dict(task.env_overrides)},
         "config": cfg.to_dict(), "seed": cfg.seed, "versions": versions(),
     }
     expert, collected = _expert_and_traces(cfg, run, keys, true_dfa, traces, learned_dfa,
@@ -222,9 +222,9 @@ def _expert_and_traces(cfg, run: RunDir, keys, true_dfa: DFA, traces: TraceSet |
         say("[rbil] expert and traces: resumed from disk")
         loaded = TraceSet.load(str(run.path("traces.json")))
         return None, stages.Traces(loaded, data["traces"], None)
-    game = get_game(cfg.game)
     clock.start()
-    say(f"[rbil] stage 1/5: expert PPO on {game.expert_env} with the true bolt")
+    say(f"[rbil] stage 1/5: expert PPO on {get_game(cfg.game).env_name('expert')} with the "
+        "true bolt")
     expert = stages.train_expert(cfg, true_dfa, keys[0], run.checkpoint("expert"), say)
     ev = stages.verdict(cfg, expert, true_dfa, keys[1])
     clock.stop("expert")
@@ -281,7 +281,7 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
     """Stages 4-5: the learner with ``dfa`` as bolt, judged by the true DFA."""
     clock.start()
     where = "sapientino-continuous (brax PPO)" if cfg.learner == "continuous" else (
-        get_game(cfg.game).learner_env)
+        get_game(cfg.game).env_name("learner"))
     say(f"[rbil] stage 4/5: learner on {where} with the learned bolt")
     learner = stages.train_learner(cfg, dfa, keys[4], run.checkpoint("learner"), say)
     clock.stop("learner")
@@ -308,6 +308,8 @@ def trained_entry(trained: stages.Trained, ev: dict) -> dict[str, Any]:
         "trainer": trained.trainer,
         trained.trainer: config,
         "env_steps": int(trained.env_steps),
+        "max_env_steps": int(trained.max_env_steps),
+        "stop_reason": trained.stop_reason,
         "success_rate": ev["success_rate"],
         "evaluation": ev,
         "curve": curve(trained.metrics),

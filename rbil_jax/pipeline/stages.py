@@ -26,9 +26,9 @@ import numpy as np
 from rbil_jax.automata.dfa import DFA, equivalent, ignore_failures, stop_at_accept
 from rbil_jax.automata.traces import TraceSet
 from rbil_jax.bolt import BoltWrapper, RestrainingBolt
-from rbil_jax.envs.base import Task, make
+from rbil_jax.envs.base import Task
 from rbil_jax.pipeline import rollout as ro
-from rbil_jax.pipeline.config import ImitationConfig, learner_overrides, ppo_config
+from rbil_jax.pipeline.config import ImitationConfig, ppo_config
 from rbil_jax.pipeline.games import get_game
 from rbil_jax.pipeline.training import train_chunked
 
@@ -50,6 +50,8 @@ class Trained:
       metrics: per-update (or per-eval) training figures, host arrays.
       actor: ``actor(greedy) -> act(key, obs) -> actions`` (:data:`rollout.Actor`).
       env_steps: env steps trained.
+      max_env_steps: the budget's maximum; stop_reason: why training stopped (``"target"``,
+        ``"plateau"``, ``"budget"``: :class:`~rbil_jax.pipeline.training.Budget`).
     """
 
     env_name: str
@@ -62,6 +64,8 @@ class Trained:
     metrics: dict[str, np.ndarray]
     actor: Callable[[bool], ro.Actor]
     env_steps: int
+    max_env_steps: int
+    stop_reason: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +88,7 @@ class Learned:
 
 def true_task(cfg: ImitationConfig) -> tuple[Task, DFA]:
     """The run's task and its true DFA (compiled from the formula)."""
-    task = get_game(cfg.game).tasks()[cfg.task_name]
+    task = cfg.task_spec
     return task, task.dfa()
 
 
@@ -125,25 +129,27 @@ def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
                          f"{list(want)}" + (f" (missing: {missing})" if missing else ""))
 
 
-def _train_bolted(cfg: ImitationConfig, env_name: str, overrides: dict, dfa: DFA, key,
-                  checkpoint: Path | None, progress: Progress, label: str) -> Trained:
+def _train_bolted(cfg: ImitationConfig, role: str, overrides: dict, dfa: DFA, key,
+                  checkpoint: Path | None, progress: Progress) -> Trained:
     from rbil_jax.learners.ppo import make_train
 
-    env, params = make(env_name, **cfg.env_kwargs)
+    game = get_game(cfg.game)
+    env, params = game.make_env(role, cfg.env_kwargs)
+    env_name = game.env_name(role)
     pcfg = ppo_config(env_name, overrides, cfg.quick)
     benv = bolted(env, dfa, cfg, pcfg.gamma)
     trainer = make_train(pcfg, benv, params)
-    policy, metrics = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
-                                    cfg.chunk_updates, progress, label)
+    policy, metrics, reason = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
+                                            cfg.chunk_updates, progress, role, cfg.budget)
     return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
-                   lambda greedy: trainer.actor(policy, greedy), pcfg.env_steps)
+                   lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
+                   pcfg.env_steps, reason)
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
                  checkpoint: Path | None = None, progress: Progress = None) -> Trained:
     """Stage 1: PPO on the game's variant A with the true task bolt."""
-    return _train_bolted(cfg, get_game(cfg.game).expert_env, cfg.expert_ppo, true_dfa, key,
-                         checkpoint, progress, "expert")
+    return _train_bolted(cfg, "expert", cfg.expert_ppo, true_dfa, key, checkpoint, progress)
 
 
 def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
@@ -184,7 +190,7 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
     """Traces of random variant-B play (stopped as ``cfg.trace_stop`` says), labelled by the
     true DFA with every prefix: the learned DFA's held-out test set."""
-    env, params = make(get_game(cfg.game).learner_env, **cfg.env_kwargs)
+    env, params = get_game(cfg.game).make_env("learner", cfg.env_kwargs)
     benv = trace_env(env, true_dfa, cfg, 0.99)
     act = ro.random_actor(int(benv.action_space(params).n))
     return _label(ro.rollout(benv, params, act, key, int(cfg.heldout_episodes)), true_dfa,
@@ -242,8 +248,7 @@ def train_learner(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
     """
     if cfg.learner == "continuous":
         return _train_continuous(cfg, dfa, progress)
-    return _train_bolted(cfg, get_game(cfg.game).learner_env, learner_overrides(cfg), dfa, key,
-                         checkpoint, progress, "learner")
+    return _train_bolted(cfg, "learner", cfg.learner_ppo, dfa, key, checkpoint, progress)
 
 
 def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Trained:
@@ -269,7 +274,8 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
     }
     return Trained("sapientino-continuous", env, res.eval_env, env.default_params, "brax_ppo",
                    res.config, res.params, metrics,
-                   lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps))
+                   lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps),
+                   int(res.steps), "budget")
 
 
 def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Array,

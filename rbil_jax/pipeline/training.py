@@ -1,7 +1,9 @@
-"""A learner's training in chunks of updates, checkpointed after each chunk and resumable."""
+"""A learner's training in chunks of updates, checkpointed after each chunk and resumable, and
+the rule that stops it once success stops rising (:class:`Budget`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -14,6 +16,66 @@ from rbil_jax.io import atomic_write_bytes
 from rbil_jax.learners.ppo import check_finite
 
 
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """When training stops before its maximum number of updates (checked after each chunk).
+
+    Attributes:
+      target: stop (``"target"``) once the mean goal success over the last ``window`` share
+        of the maximum updates is at least this.
+      window: the share of the maximum updates the mean spans (at least 5 updates).
+      patience: stop (``"plateau"``) once that mean has not risen by ``min_delta`` over its
+        best for this share of the maximum updates, after some success was seen (a run that
+        has never succeeded goes on to the maximum).
+      min_delta: the rise that counts as a gain.
+
+    Raises:
+      ValueError: a value out of range.
+    """
+
+    target: float = 0.97
+    window: float = 0.05
+    patience: float = 0.3
+    min_delta: float = 0.01
+
+    def __post_init__(self):
+        for name, lo, hi in (("target", 0.0, 1.0), ("window", 0.0, 1.0), ("patience", 0.0, 1.0),
+                             ("min_delta", 0.0, 1.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and lo < v <= hi):
+                raise ValueError(f"Budget.{name} must be in ({lo}, {hi}], got {v!r}")
+
+    def stop(self, success: np.ndarray, n_total: int) -> str | None:
+        """Why to stop after the updates of ``success`` (``float[n]``, NaN where no episode
+        ended), or ``None``: ``"target"``, ``"plateau"``, or ``"budget"`` at ``n_total``."""
+        n = len(success)
+        if n >= n_total:
+            return "budget"
+        w = max(5, round(self.window * n_total))
+        if n < w:
+            return None
+        means = _windowed(np.asarray(success, np.float64), w)
+        if means[-1] >= self.target:
+            return "target"
+        ref, last = means[0], 0  # the level of the last gain, and where it was reached
+        for i, m in enumerate(means):
+            if m >= ref + self.min_delta:
+                ref, last = m, i
+        seen = means.max() > 0
+        if seen and len(means) - 1 - last >= max(1, round(self.patience * n_total)):
+            return "plateau"
+        return None
+
+
+def _windowed(x: np.ndarray, w: int) -> np.ndarray:
+    """The mean of each run of ``w`` updates ending at update ``w-1 .. n-1``, NaN skipped
+    (0 for a window without any ended episode)."""
+    ok = np.isfinite(x)
+    s = np.convolve(np.where(ok, x, 0.0), np.ones(w), "valid")
+    c = np.convolve(ok.astype(np.float64), np.ones(w), "valid")
+    return np.where(c > 0, s / np.maximum(c, 1), 0.0)
+
+
 def train_chunked(
     trainer: Any,
     num_updates: int,
@@ -22,15 +84,18 @@ def train_chunked(
     chunk_updates: int = 20,
     progress: Callable[[str], None] | None = None,
     label: str = "",
-) -> tuple[Any, dict[str, np.ndarray]]:
-    """Run ``num_updates`` updates of a learner's ``trainer`` (``init``, ``update``,
+    budget: Budget | None = None,
+) -> tuple[Any, dict[str, np.ndarray], str]:
+    """Run up to ``num_updates`` updates of a learner's ``trainer`` (``init``, ``update``,
     ``policy``: :class:`rbil_jax.learners.ppo.Trainer`'s fields) in chunks of
     ``chunk_updates``, checkpointing the runner and the metrics so far after each chunk (one
-    msgpack file, written atomically) and resuming from ``checkpoint`` when it exists.
+    msgpack file, written atomically) and resuming from ``checkpoint`` when it exists. With a
+    ``budget``, stop after the first chunk its rule says to (:meth:`Budget.stop`).
 
     Returns:
-      ``(policy params, metrics)``: numpy metrics, one row per update, the same as
-      ``trainer.train(key)`` gives in one call.
+      ``(policy params, metrics, reason)``: numpy metrics, one row per update run (without a
+      budget, the same as ``trainer.train(key)`` gives in one call), and why training stopped
+      (``"budget"``: all ``num_updates``, ``"target"``, ``"plateau"``).
     """
     n_total = int(num_updates)
     chunk = max(1, min(chunk_updates, n_total))
@@ -45,7 +110,15 @@ def train_chunked(
         runner, saved = load_run(checkpoint, runner)
         metrics = [saved]
     done, t0 = int(runner.update), time.perf_counter()
-    while done < n_total:
+
+    def reason() -> str | None:
+        if done >= n_total:
+            return "budget"
+        if budget is None or not metrics:
+            return None
+        return budget.stop(concat(metrics)["goal_success"], n_total)
+
+    while reason() is None:
         n = min(chunk, n_total - done)
         runner, m = run(runner, n)
         m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
@@ -56,7 +129,7 @@ def train_chunked(
             save_run(checkpoint, runner, concat(metrics))
         if progress is not None:
             progress(_line(label, done, n_total, m, time.perf_counter() - t0))
-    return trainer.policy(runner), concat(metrics)
+    return trainer.policy(runner), concat(metrics), reason()
 
 
 def _line(label: str, done: int, total: int, m: dict[str, np.ndarray], seconds: float) -> str:
