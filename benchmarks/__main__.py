@@ -19,9 +19,10 @@ followed by each benchmark's section, each ending with the machine, device, date
 command it was measured with. CPU results are the reference; results measured on an
 accelerator (``<name>.<backend>.json``) get their own sections and a column in the Goals table.
 
-The ``pipeline`` benchmark (``rbil run <game>`` wall time) is written later by the lead; its
-JSON gives ``"goals": [{"id": "pipeline_<game>", "figure": ..., "met": ...}]`` or
-``"runs": {"<game>": {"seconds": s}}``; until it exists those goals read "not measured yet".
+The ``pipeline`` benchmark's JSON (``rbil run <game>`` wall time) gives ``"runs": {"<game>":
+{"seconds": s}}`` (or ``"goals": [{"id": "pipeline_<game>", ...}]``); until it exists those goals
+read "not measured yet". Goal texts and thresholds: ``benchmarks.common``; competitor locations:
+options or environment variables only (``benchmarks.common.COMPETITORS``, docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from benchmarks.common import (
     machine_info,
     machine_label,
     md_table,
+    met_text,
     result_mode,
     results_dir,
     run_footer,
@@ -89,10 +91,6 @@ def load_results(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
     return out
 
 
-def _met(m: bool | None) -> str:
-    return "not measured" if m is None else ("met" if m else "**not met**")
-
-
 def goals_table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     """The Goals table: one row per goal in ``common.GOALS``, from the CPU (reference) results;
     accelerator figures in an extra column when any exist."""
@@ -117,11 +115,11 @@ def goals_table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
                    f"run `python -m benchmarks.{bench}`"]
         else:
             m = data.get("machine", {})
-            row = [text, g["figure"], _met(g["met"]),
+            row = [text, g["figure"], met_text(g["met"]),
                    f"{bench} ({result_mode(data)}), {m.get('date', '?')}"]
         for b in accel:
             ga = goals_of(bench, b).get(gid)
-            row.append("—" if ga is None else f"{ga['figure']} ({_met(ga['met'])})")
+            row.append("—" if ga is None else f"{ga['figure']} ({met_text(ga['met'])})")
         rows.append(row)
     return md_table(header, rows)
 

@@ -8,8 +8,8 @@ frontier; the DFA by its table) finds the shortest action sequence whose episode
 accepts within the horizon, or proves there is none: every branch loses the ball, enters a
 rejecting sink or repeats a state already seen. The fraction of solvable starts is therefore
 the success rate of the best possible policy, the ceiling for ``rbil_jax.ppo.PRESETS
-["breakout-ball"]`` (goal >= 0.9 in issue 5). Each path found is replayed through the env and
-the DFA and checked accepting.
+["breakout-ball"]`` (its goal: ``benchmarks.common.PRESET_GOALS``). Each path found is
+replayed through the env and the DFA and checked accepting.
 
     python -m benchmarks.ball_ceiling           # the default 3x3 game
     python -m benchmarks.ball_ceiling --smoke   # a 1x2 wall (plumbing only)

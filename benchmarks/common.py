@@ -12,6 +12,16 @@ Goals: every project performance goal has a stable id in :data:`GOALS`; each ben
 carries ``"goals": [{"id", "goal", "figure", "met", ...}]`` (``met`` is ``None`` when not
 measured, e.g. a competitor is not installed), computed by :func:`goals_for` from the raw
 figures, so ``python -m benchmarks --assemble`` can rebuild the Goals table from old results.
+Every goal's threshold is defined here once (:data:`LTLF_TIME_S` ... :data:`CONTINUOUS_SUCCESS`);
+the goal texts, the derivers and the benchmark modules read them.
+
+Competitors (flloat, ltlf2dfa, dfa-identify, PureJaxRL) live outside the repository, wherever the
+user installed them: each :class:`Competitor` of :data:`COMPETITORS` is found through its
+command-line option or else its environment variable (:func:`locate`), never through a default
+path. One that is not given, or not found where given, is "not measured" (``met`` ``None``), and
+the benchmark still succeeds. Results name a competitor by name and version or commit
+(:func:`describe_competitor`), never by its path, and the recorded command line shows a
+competitor option's value as ``<path>``.
 """
 
 from __future__ import annotations
@@ -21,10 +31,12 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +49,11 @@ SMOKE_DIR = Path(tempfile.gettempdir()) / "rbil_bench_smoke"
 
 # smoke runs check the harness, not speed: XLA's cheapest CPU code generation halves compiles
 SMOKE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
+# L* (ours and AALpy's, in dfa_learning and pipeline) gives up once a hypothesis exceeds this
+# many states: with the open or closed oracle it can overfit and grow to thousands of states on
+# 1000 traces over 16-64 symbols (hours); such runs are recorded as "capped"
+LSTAR_MAX_STATES = 300
 
 
 def smoke_env(env: dict[str, str] | None = None) -> dict[str, str]:
@@ -55,8 +72,121 @@ def results_dir(smoke: bool = False) -> Path:
     return SMOKE_DIR if smoke else DEFAULT_RESULTS_DIR
 
 
+# --------------------------------------------------------------------------------------------
+# competitors: found through an option or an environment variable, never a default path
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Competitor:
+    """Where a benchmark finds a competitor installed outside the repository.
+
+    Attributes:
+        name: its name in tables and messages (``"PureJaxRL"``).
+        option: the command-line option giving its location (``"--purejaxrl"``).
+        env_var: the environment variable read when the option is not given.
+        help: what the location is (a venv's python, a clone's folder).
+        dist: its pip distribution, whose version :func:`describe_competitor` records (``None``
+            for a git clone: its commit is recorded instead).
+        aliases: older spellings of ``option``, still accepted.
+    """
+
+    name: str
+    option: str
+    env_var: str
+    help: str
+    dist: str | None = None
+    aliases: tuple[str, ...] = ()
+
+
+FLLOAT = Competitor("flloat", "--flloat-python", "RBIL_FLLOAT_PYTHON",
+                    "python of a venv with flloat==0.3.0", dist="flloat")
+LTLF2DFA = Competitor("ltlf2dfa", "--ltlf2dfa-python", "RBIL_LTLF2DFA_PYTHON",
+                      "python of a venv with ltlf2dfa (needs mona on PATH)", dist="ltlf2dfa")
+DFA_IDENTIFY = Competitor("dfa-identify", "--dfaid-python", "RBIL_DFAID_PYTHON",
+                          "python of a venv with dfa-identify", dist="dfa-identify",
+                          aliases=("--competitor-python",))
+PUREJAXRL = Competitor("PureJaxRL", "--purejaxrl", "RBIL_PUREJAXRL_PATH",
+                       "folder holding PureJaxRL's ppo.py (the clone's purejaxrl/ folder)")
+PUREJAXRL_PYTHON = Competitor("PureJaxRL's python", "--purejaxrl-python",
+                              "RBIL_PUREJAXRL_PYTHON",
+                              "python of a venv with distrax that sees this project's jax",
+                              aliases=("--competitor-python",))
+COMPETITORS = (FLLOAT, LTLF2DFA, DFA_IDENTIFY, PUREJAXRL, PUREJAXRL_PYTHON)
+# in a recorded command line, a competitor option's value (a machine's path) reads as this
+REDACTED = "<path>"
+
+
+def add_competitor_option(parser: Any, competitor: Competitor) -> None:
+    """Add ``competitor.option`` (and its aliases) to an argparse ``parser``, default ``None``."""
+    parser.add_argument(competitor.option, *competitor.aliases, default=None,
+                        dest=competitor.option.lstrip("-").replace("-", "_"),
+                        help=f"{competitor.help} (else ${competitor.env_var}; neither: "
+                             "not measured)")
+
+
+def locate(competitor: Competitor, given: str | os.PathLike | None = None) -> Path | None:
+    """The location of ``competitor``: ``given`` (its command-line option), else
+    ``$<competitor.env_var>``; ``None`` when neither is set or the path does not exist, after
+    a message on stderr saying so and how to give it (the competitor is then not measured)."""
+    raw = given if given not in (None, "") else os.environ.get(competitor.env_var)
+    how = f"give {competitor.option} or set ${competitor.env_var}"
+    if not raw:
+        print(f"{competitor.name}: not measured (no location: {how}; "
+              "see the benchmark's docstring)", file=sys.stderr)
+        return None
+    path = Path(raw).expanduser()
+    if not path.exists():
+        print(f"{competitor.name}: not measured ({path} does not exist; {how})",
+              file=sys.stderr)
+        return None
+    return path
+
+
+def describe_competitor(competitor: Competitor, path: Path | None,
+                        python: Path | None = None) -> dict[str, Any]:
+    """What a result records about a competitor, with no machine-specific path:
+    ``{"name", "version"}`` for a pip distribution (asked of its ``python``, default ``path``),
+    ``{"name", "commit"}`` for a git clone at ``path``; the value is ``None`` when unknown."""
+    if competitor.dist is None:
+        out = _run_quiet(["git", "-C", str(path), "rev-parse", "HEAD"]) if path else None
+        return {"name": competitor.name, "commit": out}
+    py = python or path
+    code = f"import importlib.metadata as m; print(m.version({competitor.dist!r}))"
+    return {"name": competitor.name,
+            "version": _run_quiet([str(py), "-c", code]) if py else None}
+
+
+def _run_quiet(cmd: list[str]) -> str | None:
+    """The stripped stdout of ``cmd``, or ``None`` if it fails."""
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if proc.returncode:
+        return None
+    return proc.stdout.strip() or None
+
+
+def _redact(args: list[str]) -> list[str]:
+    """``args`` with the value of every competitor option replaced by :data:`REDACTED`."""
+    options = {o for c in COMPETITORS for o in (c.option, *c.aliases)}
+    out, hide = [], False
+    for a in args:
+        opt, eq, _ = a.partition("=")
+        if hide:
+            out.append(REDACTED)
+        elif eq and opt in options:
+            out.append(f"{opt}={REDACTED}")
+        else:
+            out.append(a)
+        hide = not hide and a in options
+    return out
+
+
 def _command() -> str:
-    """The command line of this process, ``python -m benchmarks.<name> ...`` for a module."""
+    """The command line of this process, ``python -m benchmarks.<name> ...`` for a module,
+    competitor locations redacted (:func:`_redact`)."""
     if not sys.argv:
         return ""
     prog = Path(sys.argv[0])
@@ -64,7 +194,7 @@ def _command() -> str:
         head = "python -m benchmarks" + ("" if prog.stem == "__main__" else f".{prog.stem}")
     else:
         head = prog.name
-    return " ".join([head, *sys.argv[1:]])
+    return " ".join([head, *_redact(sys.argv[1:])])
 
 
 def machine_info() -> dict[str, Any]:
@@ -200,12 +330,30 @@ def repeat_timing(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> d
     finally:
         if was_enabled:
             gc.enable()
-    return {
-        "median": statistics.median(times),
-        "min": min(times),
-        "max": max(times),
-        "repeats": repeats,
-    }
+    return timing_summary(times)
+
+
+def timing_summary(times: list[float]) -> dict[str, Any]:
+    """Seconds of repeated calls as ``{"median", "min", "max", "repeats"}``."""
+    if not times:
+        raise ValueError("timing_summary needs at least one time, got none")
+    return {"median": statistics.median(times), "min": min(times), "max": max(times),
+            "repeats": len(times)}
+
+
+def rates(n: int, timing: dict[str, Any]) -> dict[str, float]:
+    """``n`` steps per call as rates from a :func:`timing_summary`: ``steps_per_s_median``,
+    ``steps_per_s_min`` (the slowest call) and ``steps_per_s_max`` (the fastest)."""
+    return {"steps_per_s_median": n / timing["median"], "steps_per_s_min": n / timing["max"],
+            "steps_per_s_max": n / timing["min"]}
+
+
+def results_file(filename: str, smoke: bool) -> Path:
+    """``<results_dir(smoke)>/<filename>``, the folder created: for a benchmark's plots and
+    GIFs beside its JSON."""
+    folder = results_dir(smoke)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / filename
 
 
 def write_result(name: str, result: dict[str, Any], markdown: str,
@@ -223,27 +371,33 @@ def write_result(name: str, result: dict[str, Any], markdown: str,
     payload["mode"] = "smoke" if smoke else result_mode(result)
     if name in GOAL_DERIVERS:
         payload["goals"] = goals_for(name, payload)
-    out = results_dir(bool(smoke))
-    out.mkdir(parents=True, exist_ok=True)
     stem = result_stem(name, machine)
-    path = atomic_write_json(out / f"{stem}.json", payload)
+    path = atomic_write_json(results_file(f"{stem}.json", bool(smoke)), payload)
     md = markdown.rstrip()
     if RUN_MARK not in md:
         md += "\n\n" + run_footer(payload)
-    atomic_write_text(out / f"{stem}.md", md + "\n")
+    atomic_write_text(results_file(f"{stem}.md", bool(smoke)), md + "\n")
     return path
+
+
+def bench_parser(doc: str | None, name: str = "", quick_help: str | None = None,
+                 smoke_help: str | None = None) -> Any:
+    """An argparse parser described by ``doc``'s first line, with every benchmark's
+    ``--quick`` and ``--smoke``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=(doc or name).split("\n")[0])
+    p.add_argument("--quick", action="store_true", help=quick_help)
+    p.add_argument("--smoke", action="store_true",
+                   help=smoke_help or "tiny sizes, seconds (harness check)")
+    return p
 
 
 def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
                      markdown: Callable[[dict[str, Any]], str]) -> None:
     """The command line of a benchmark whose only options are ``--quick`` and ``--smoke``:
     ``run(quick, smoke)``, write the result (JSON + markdown), print the markdown."""
-    import argparse
-
-    p = argparse.ArgumentParser(description=(doc or name).split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
-    a = p.parse_args()
+    a = bench_parser(doc, name).parse_args()
     result = run(a.quick, a.smoke)
     write_result(name, result, markdown(result), smoke=a.smoke)
     print(markdown(result))
@@ -257,11 +411,7 @@ def merge_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
     parts not rerun): ``run(quick, smoke, parts, stored)``, ``stored`` from
     :func:`stored_result` (``None`` without ``--merge``); writes and prints as
     :func:`quick_smoke_main`."""
-    import argparse
-
-    p = argparse.ArgumentParser(description=(doc or name).split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
+    p = bench_parser(doc, name)
     p.add_argument(option, nargs="+", choices=choices, default=None,
                    help="the parts to run (default: all)")
     p.add_argument("--merge", action="store_true",
@@ -296,46 +446,90 @@ def md_table(header: list[str], rows: list[list[Any]]) -> str:
 
 
 # --------------------------------------------------------------------------------------------
+# goal thresholds: each defined here, once; the goal texts below, the derivers and the
+# benchmark modules read them
+# --------------------------------------------------------------------------------------------
+
+LTLF_TIME_S = 0.1  # every task compiles to a minimal DFA in less (median)
+LTLF_SPEEDUP_VS_FLLOAT = 100.0  # and at least this much faster than flloat 0.3.0
+# dfa_learning: the least speed-up (their time / ours) over every case, by goal id
+DFA_MIN_SPEEDUP = {"rpni_vs_aalpy": 1.0, "rpni_vs_aalpy_end_to_end": 1.0, "sat_vs_dfaid": 5.0,
+                   "lstar_vs_aalpy": 1.0}
+ENV_VS_GYMNAX_RATIO = 2.0  # breakout-ball's env steps/s over gymnax Breakout-MinAtar's
+PPO_VS_PUREJAXRL = 1.2  # our PPO's env steps/s over PureJaxRL's, at equal return
+# a PPO run's final return counts as "equal" to PureJaxRL's when at least this fraction of it
+EQUAL_RETURN_FRACTION = 0.9
+BOLT_OVERHEAD_MAX = 0.10  # 1 - bolted PPO steps/s / bare PPO steps/s
+# presets: the least sampled success by the true DFA (1000 episodes), per goal id and env
+PRESET_GOALS = {
+    "presets_variant_a": {"sapientino-omni": 0.95, "minecraft-teleport": 0.95,
+                          "breakout-bullets": 0.95},
+    "presets_variant_b": {"sapientino-diff": 0.95, "minecraft-diff": 0.95, "breakout-ball": 0.9},
+}
+PRESET_SUCCESS = {env: lim for limits in PRESET_GOALS.values() for env, lim in limits.items()}
+# pipeline: `rbil run GAME`'s wall time limit, and its (expert, learner) success by the true DFA
+PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
+SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
+CONTINUOUS_SUCCESS = 0.9  # the brax learner's sampled success by the true DFA
+
+
+def _at_least(limits: dict[str, float]) -> str:
+    """``{"a": .95, "b": .95}`` -> ``"(a, b) >= 0.95"``; ``{"a": .95, "c": .9}`` ->
+    ``"(a >= 0.95; c >= 0.9)"`` (consecutive names sharing a threshold grouped)."""
+    groups: list[tuple[list[str], float]] = []
+    for name, lim in limits.items():
+        if groups and groups[-1][1] == lim:
+            groups[-1][0].append(name)
+        else:
+            groups.append(([name], lim))
+    if len(groups) == 1:
+        return f"({', '.join(groups[0][0])}) >= {groups[0][1]:g}"
+    return "(" + "; ".join(f"{', '.join(names)} >= {lim:g}" for names, lim in groups) + ")"
+
+
+def _success_text(game: str, expert: float, learner: float) -> str:
+    both = (f"expert and learner success >= {expert:g}" if expert == learner
+            else f"expert success >= {expert:g}, learner >= {learner:g}")
+    return f"{game}: {both} (true DFA, `rbil run` defaults)"
+
+
+# --------------------------------------------------------------------------------------------
 # the project's performance goals
 # --------------------------------------------------------------------------------------------
 
 # (id, benchmark whose JSON holds the figure, the goal as stated)
 GOALS: list[tuple[str, str, str]] = [
-    ("ltlf_time", "ltlf_compile", "LTLf/LDLf -> DFA compile < 0.1 s for each task"),
-    ("ltlf_vs_flloat", "ltlf_compile", "LTLf/LDLf compile >= 100x faster than flloat 0.3.0"),
+    ("ltlf_time", "ltlf_compile",
+     f"LTLf/LDLf -> DFA compile < {LTLF_TIME_S:g} s for each task"),
+    ("ltlf_vs_flloat", "ltlf_compile",
+     f"LTLf/LDLf compile >= {LTLF_SPEEDUP_VS_FLLOAT:g}x faster than flloat 0.3.0"),
     ("rpni_vs_aalpy", "dfa_learning",
      "our RPNI at least as fast as AALpy's (APTA + merging, what run_RPNI does)"),
     ("rpni_vs_aalpy_end_to_end", "dfa_learning",
      "our RPNI at least as fast as AALpy's (learn_dfa end to end: + completion, minimisation)"),
-    ("sat_vs_dfaid", "dfa_learning", "our SAT learner >= 5x faster than dfa-identify"),
+    ("sat_vs_dfaid", "dfa_learning",
+     f"our SAT learner >= {DFA_MIN_SPEEDUP['sat_vs_dfaid']:g}x faster than dfa-identify"),
     ("lstar_vs_aalpy", "dfa_learning", "our L* faster than AALpy's L* (same open oracle)"),
     ("env_vs_gymnax", "env_throughput",
-     "breakout-ball >= 2x gymnax Breakout-MinAtar env steps/s"),
+     f"breakout-ball >= {ENV_VS_GYMNAX_RATIO:g}x gymnax Breakout-MinAtar env steps/s"),
     ("ppo_vs_purejaxrl", "ppo_throughput",
-     "our PPO >= 1.2x PureJaxRL env steps/s at equal return (Breakout-MinAtar)"),
-    ("bolt_overhead", "ppo_throughput", "restraining-bolt overhead on PPO steps/s <= 10%"),
+     f"our PPO >= {PPO_VS_PUREJAXRL:g}x PureJaxRL env steps/s at equal return "
+     "(Breakout-MinAtar)"),
+    ("bolt_overhead", "ppo_throughput",
+     f"restraining-bolt overhead on PPO steps/s <= {BOLT_OVERHEAD_MAX:.0%}"),
     ("presets_variant_a", "presets",
-     "PPO + true bolt, variant A (sapientino-omni, minecraft-teleport, breakout-bullets) >= 0.95"),
+     f"PPO + true bolt, variant A {_at_least(PRESET_GOALS['presets_variant_a'])}"),
     ("presets_variant_b", "presets",
-     "PPO + true bolt, variant B (sapientino-diff, minecraft-diff >= 0.95; breakout-ball >= 0.9)"),
-    ("pipeline_sapientino", "pipeline", "`rbil run sapientino` <= 2 min"),
-    ("pipeline_minecraft", "pipeline", "`rbil run minecraft` <= 2 min"),
-    ("pipeline_breakout", "pipeline", "`rbil run breakout` <= 10 min"),
-    ("success_sapientino", "pipeline",
-     "sapientino: expert and learner success >= 0.95 (true DFA, `rbil run` defaults)"),
-    ("success_minecraft", "pipeline",
-     "minecraft: expert and learner success >= 0.95 (true DFA, `rbil run` defaults)"),
-    ("success_breakout", "pipeline",
-     "breakout: expert success >= 0.95, learner >= 0.9 (true DFA, `rbil run` defaults)"),
+     f"PPO + true bolt, variant B {_at_least(PRESET_GOALS['presets_variant_b'])}"),
+    *[(f"pipeline_{game}", "pipeline", f"`rbil run {game}` <= {limit / 60:g} min")
+      for game, limit in PIPELINE_LIMITS_S.items()],
+    *[(f"success_{game}", "pipeline", _success_text(game, *limits))
+      for game, limits in SUCCESS_GOALS.items()],
     ("continuous_learner", "continuous",
-     "continuous brax learner >= 0.9 success, true DFA (`rbil run sapientino --learner "
-     "continuous`)"),
+     f"continuous brax learner >= {CONTINUOUS_SUCCESS:g} success, true DFA (`rbil run "
+     "sapientino --learner continuous`)"),
 ]
-SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
 GOAL_TEXT = {gid: text for gid, _, text in GOALS}
-PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
-# a PPO run's final return counts as "equal" to PureJaxRL's when at least this fraction of it
-EQUAL_RETURN_FRACTION = 0.9
 
 
 def goal(gid: str, figure: str, met: bool | None, **extra: Any) -> dict[str, Any]:
@@ -345,6 +539,17 @@ def goal(gid: str, figure: str, met: bool | None, **extra: Any) -> dict[str, Any
         raise ValueError(f"unknown goal id {gid!r}; valid: {sorted(GOAL_TEXT)}")
     return {"id": gid, "goal": GOAL_TEXT[gid], "figure": figure,
             "met": None if met is None else bool(met), **extra}
+
+
+def met_text(met: bool | None) -> str:
+    """``"met"``, ``"**not met**"`` or ``"not measured"`` (``None``), for tables."""
+    return "not measured" if met is None else ("met" if met else "**not met**")
+
+
+def goal_lines(name: str, result: dict[str, Any]) -> list[str]:
+    """One markdown bullet per goal of benchmark ``name``: its text, figure and verdict."""
+    return [f"- {g['goal']}: {g['figure']} ({met_text(g['met'])})"
+            for g in goals_for(name, result)]
 
 
 def _ms(s: float) -> str:
@@ -361,7 +566,7 @@ def _goals_ltlf(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [goal("ltlf_time",
                 f"slowest task {worst['task']!r}: {_ms(o['median'])} median "
                 f"({_ms(o['min'])}–{_ms(o['max'])}, n={o['repeats']}) over {len(rows)} tasks",
-                all(x["ours"]["median"] < 0.1 for x in rows), value=o["median"])]
+                all(x["ours"]["median"] < LTLF_TIME_S for x in rows), value=o["median"])]
     measured = [x for x in rows if x.get("speedup_vs_flloat") is not None]
     if measured:
         low = min(measured, key=lambda x: x["speedup_vs_flloat"])
@@ -371,7 +576,7 @@ def _goals_ltlf(r: dict[str, Any]) -> list[dict[str, Any]]:
             f"min speed-up {low['speedup_vs_flloat']:,.0f}x ({low['task']!r}) on "
             f"{len(measured)}/{len(rows)} tasks flloat was run on"
             + ("; timeouts give lower bounds" if bound else ""),
-            all(x["speedup_vs_flloat"] >= 100 for x in measured),
+            all(x["speedup_vs_flloat"] >= LTLF_SPEEDUP_VS_FLLOAT for x in measured),
             value=low["speedup_vs_flloat"]))
     else:
         st = {x.get("flloat", {}).get("status") for x in rows}
@@ -380,30 +585,25 @@ def _goals_ltlf(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-_DFA_IDS = [("learn_dfa", "rpni_vs_aalpy_end_to_end"), ("APTA", "rpni_vs_aalpy"),
-            ("SAT", "sat_vs_dfaid"), ("L*", "lstar_vs_aalpy")]
 _DFA_COMPETITOR = {"rpni_vs_aalpy": "AALpy", "rpni_vs_aalpy_end_to_end": "AALpy",
                    "sat_vs_dfaid": "dfa-identify", "lstar_vs_aalpy": "AALpy"}
 
 
 def _goals_dfa(r: dict[str, Any]) -> list[dict[str, Any]]:
-    by_id: dict[str, dict] = {}
-    for g in r.get("goals", []):
-        gid = g.get("id") or next((i for k, i in _DFA_IDS if k in g.get("goal", "")), None)
-        if gid:
-            by_id[gid] = g
+    """``dfa_learning.json`` carries ``speedups: {goal id: [their time / ours per case]}``, or
+    (files from before) goals by id, each with its ``speedups``."""
+    speedups = r.get("speedups") or {g["id"]: g.get("speedups") or []
+                                     for g in r.get("goals", []) if g.get("id")}
     dfaid_missing = any(c["results"].get("dfa-identify", {}).get("status") == "not installed"
                         or "dfa-identify" not in c["results"] for c in r.get("cases", []))
     out = []
-    for gid in ("rpni_vs_aalpy", "rpni_vs_aalpy_end_to_end", "sat_vs_dfaid", "lstar_vs_aalpy"):
-        g = by_id.get(gid)
-        sp = (g or {}).get("speedups") or []
+    for gid, need in DFA_MIN_SPEEDUP.items():
+        sp = speedups.get(gid) or []
         if not sp:
             why = ("dfa-identify not installed" if gid == "sat_vs_dfaid" and dfaid_missing
                    else f"{_DFA_COMPETITOR[gid]} not run")
             out.append(goal(gid, f"not measured ({why})", None))
             continue
-        need = 5.0 if gid == "sat_vs_dfaid" else 1.0
         out.append(goal(
             gid, f"speed-up median {statistics.median(sp):.3g}x, min {min(sp):.3g}x – max "
             f"{max(sp):.3g}x over {len(sp)} cases (their time / ours)",
@@ -422,7 +622,7 @@ def _goals_env(r: dict[str, Any]) -> list[dict[str, Any]]:
                  f"{r['ratio']:.2f}x ({ours['steps_per_s_median']:.3g} vs "
                  f"{ref['steps_per_s_median']:.3g} steps/s median; range {lo:.2f}–{hi:.2f}x; "
                  f"{r.get('num_envs')} envs x {r.get('num_steps')} steps)",
-                 r["ratio"] >= 2.0, value=r["ratio"])]
+                 r["ratio"] >= ENV_VS_GYMNAX_RATIO, value=r["ratio"])]
 
 
 def _steps_range(x: dict[str, Any]) -> str:
@@ -449,7 +649,7 @@ def _goals_ppo(r: dict[str, Any]) -> list[dict[str, Any]]:
         out.append(goal("ppo_vs_purejaxrl",
                         f"{sp:.2f}x: ours {_steps_range(ours)} vs PureJaxRL {_steps_range(pjr)}"
                         f"{paired}; {ret} (equal: >= {EQUAL_RETURN_FRACTION:g}x theirs)",
-                        sp >= 1.2 and equal, value=sp))
+                        sp >= PPO_VS_PUREJAXRL and equal, value=sp))
     else:
         out.append(goal("ppo_vs_purejaxrl", "not measured (PureJaxRL not installed)", None))
     if ours and bolt:
@@ -459,7 +659,7 @@ def _goals_ppo(r: dict[str, Any]) -> list[dict[str, Any]]:
                   f"({100 * min(per):.1f}% to {100 * max(per):.1f}%)" if per else "")
         out.append(goal("bolt_overhead",
                         f"{100 * ov:.1f}%: bolted {_steps_range(bolt)} vs bare "
-                        f"{_steps_range(ours)}{paired}", ov <= 0.10, value=ov))
+                        f"{_steps_range(ours)}{paired}", ov <= BOLT_OVERHEAD_MAX, value=ov))
     else:
         out.append(goal("bolt_overhead", "not measured", None))
     return out
@@ -504,13 +704,6 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-PRESET_GOALS = {
-    "presets_variant_a": {"sapientino-omni": 0.95, "minecraft-teleport": 0.95,
-                          "breakout-bullets": 0.95},
-    "presets_variant_b": {"sapientino-diff": 0.95, "minecraft-diff": 0.95, "breakout-ball": 0.9},
-}
-
-
 def _goals_presets(r: dict[str, Any]) -> list[dict[str, Any]]:
     rows = {p["env"]: p for p in r.get("presets", [])}
     out = []
@@ -533,7 +726,7 @@ def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
     return [goal("continuous_learner",
                  f"{p['success_sampled']:.3f} sampled, {p['success_deterministic']:.3f} "
                  f"deterministic ({p['env_steps']:,} steps, learner {p['train_wall_s']:.0f} s)",
-                 p["success_sampled"] >= 0.9, value=p["success_sampled"])]
+                 p["success_sampled"] >= CONTINUOUS_SUCCESS, value=p["success_sampled"])]
 
 
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {

@@ -24,10 +24,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import md_table, quick_smoke_main, results_dir, word
+from benchmarks.common import CONTINUOUS_SUCCESS, md_table, quick_smoke_main, results_file, word
 
 NAME = "continuous"
-GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
 
 
 def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt",
@@ -44,9 +43,7 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
     if gif is not None:
         from rbil_jax.continuous_train import record_episode, save_gif
 
-        path = results_dir(smoke) / gif
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_gif(res.eval_env, record_episode(res), str(path))
+        save_gif(res.eval_env, record_episode(res), str(results_file(gif, smoke)))
     return {
         "run": label, "seed": seed, "overrides": overrides or {}, "env_steps": res.steps,
         "train_wall_s": res.wall_s,
@@ -68,8 +65,7 @@ def run_pipeline(smoke: bool) -> dict:
         rep = imitate("sapientino", {"learner": "continuous", "quick": smoke}, out_dir=tmp,
                       progress=print)
         wall = time.perf_counter() - t0
-        gif = results_dir(smoke) / "continuous_learner.gif"
-        gif.parent.mkdir(parents=True, exist_ok=True)
+        gif = results_file("continuous_learner.gif", smoke)
         shutil.copyfile(Path(tmp) / "learner.gif", gif)
     d = rep.data
     lr = d["learner"]
@@ -134,7 +130,8 @@ def markdown(result: dict) -> str:
         f"{first.get('gif')}` (its fluents: {word(first.get('deterministic_episode'))}), "
         f"pipeline `benchmarks/results/{pipe['gif']}` (its fluents: "
         f"{word(pipe.get('deterministic_episode'))}). "
-        f"Goal (>= {GOAL}): **{'met' if pipe['success_sampled'] >= GOAL else 'not met'}**.",
+        f"Goal (>= {CONTINUOUS_SUCCESS:g}): "
+        f"**{'met' if pipe['success_sampled'] >= CONTINUOUS_SUCCESS else 'not met'}**.",
     ])
 
 

@@ -7,15 +7,20 @@ Breakout left_to_right (LDLf)) compiled with ``rbil_jax.automata.logic``, and ra
 DFAs over 4 symbols. For each target, 200 and 1000 training traces (length <= 10) and 1000
 held-out test traces; we record states, time, held-out accuracy and BCR, and exact equivalence.
 
-Goals: our RPNI at least as fast as AALpy's; our SAT >= 5x faster than dfa-identify; our L*
-faster than AALpy's L* on the same (open) oracle.
+Goals (:data:`SPEEDUPS`; thresholds in ``benchmarks.common.DFA_MIN_SPEEDUP``): our RPNI against
+AALpy's (the merging core, and ``learn_dfa`` end to end), our SAT against dfa-identify, our L*
+against AALpy's L* on the same (open) oracle.
 
-dfa-identify runs in its own venv, in a subprocess::
+dfa-identify runs in its own venv (``$BENCH``: a folder of your choice outside the
+repository), in a subprocess::
 
-    python -m venv /work/bench/dfaid && /work/bench/dfaid/bin/pip install dfa-identify
+    python -m venv "$BENCH/dfaid" && "$BENCH/dfaid/bin/pip" install dfa-identify
+    export RBIL_DFAID_PYTHON="$BENCH/dfaid/bin/python"   # or pass --dfaid-python
 
-and is found with ``--competitor-python`` or ``$RBIL_DFAID_PYTHON`` (default
-``/work/bench/dfaid/bin/python``); without it those columns are marked absent.
+It is found with ``--dfaid-python`` (formerly ``--competitor-python``, still accepted) or else
+``$RBIL_DFAID_PYTHON``; without either (or where it points at nothing) its column reads
+"not installed", the SAT goal "not measured", and the benchmark still succeeds. The result
+records dfa-identify's version, not its path. AALpy is a dev dependency of the project.
 
 Run from the repository root::
 
@@ -27,11 +32,8 @@ Run from the repository root::
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
-import os
-import statistics
 import subprocess
 import sys
 import time
@@ -39,7 +41,20 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import md_table, repeat_timing, write_result
+from benchmarks.common import (
+    DFA_IDENTIFY,
+    LSTAR_MAX_STATES,
+    add_competitor_option,
+    bench_parser,
+    describe_competitor,
+    goals_for,
+    locate,
+    md_table,
+    met_text,
+    repeat_timing,
+    result_mode,
+    write_result,
+)
 from rbil_jax.automata.dfa import DFA, minimize, random_dfa
 from rbil_jax.automata.learn import dfa_report, learn_dfa
 from rbil_jax.automata.lstar import DatasetEquivalence, dataset_membership
@@ -47,12 +62,15 @@ from rbil_jax.automata.passive import build_apta, rpni
 from rbil_jax.automata.traces import TraceSet, sample_traces
 
 NAME = "dfa_learning"
-DEFAULT_DFAID = "/work/bench/dfaid/bin/python"
 RPNI_REPEATS = 7  # median of this many runs, ours and AALpy's alike (a few ms each)
-# L* (ours and AALpy's) gives up once a hypothesis exceeds this many states: with the open or
-# closed oracle it overfits and grows to thousands of states on 1000 traces over 16-64
-# symbols (hours); such runs are recorded as "capped" with the time until the cap
-LSTAR_MAX_STATES = 300
+# the speed-up goals (thresholds: benchmarks.common.DFA_MIN_SPEEDUP): goal id -> (our method,
+# theirs, our time's key); a speed-up is their time / ours, per case
+SPEEDUPS = {
+    "rpni_vs_aalpy": ("rpni", "aalpy-rpni", "core_time_s"),
+    "rpni_vs_aalpy_end_to_end": ("rpni", "aalpy-rpni", "time_s"),
+    "sat_vs_dfaid": ("sat", "dfa-identify", "time_s"),
+    "lstar_vs_aalpy": ("lstar-open", "aalpy-lstar-open", "time_s"),
+}
 
 
 class _Capped(Exception):
@@ -333,17 +351,15 @@ def _row_of(rep: dict[str, Any], t: float, extra: dict | None = None) -> dict[st
     return row
 
 
-def run(quick: bool, targets: str = "all", competitor_python: str | None = None,
+def run(quick: bool, targets: str = "all", dfaid_python: str | None = None,
         smoke: bool = False, dfaid_timeout: float | None = None) -> dict:
+    """Every target x size; ``dfaid_python``: dfa-identify's python (else
+    ``$RBIL_DFAID_PYTHON``; neither: its rows read "not installed")."""
     quick = quick or smoke
     sizes = [200] if quick else [200, 1000]
     if dfaid_timeout is None:
         dfaid_timeout = 20.0 if smoke else 60.0 if quick else 600.0
-    py = competitor_python or os.environ.get("RBIL_DFAID_PYTHON", DEFAULT_DFAID)
-    have_dfaid = os.path.exists(py)
-    if not have_dfaid:
-        print(f"dfa-identify python {py!r} not found; skipping it (see the docstring)",
-              file=sys.stderr)
+    py = locate(DFA_IDENTIFY, dfaid_python)
     cases = []
     for target in make_targets(targets, quick, smoke):
         true = target["dfa"]
@@ -389,8 +405,8 @@ def run(quick: bool, targets: str = "all", competitor_python: str | None = None,
             case["results"]["aalpy-lstar-open"] = (
                 {"status": "capped", "time_s": t, "states": f">{LSTAR_MAX_STATES}"}
                 if dfa is None else _row_of(dfa_report(dfa, true, test), t, q))
-            if have_dfaid:
-                res = dfa_identify(train, test, py, dfaid_timeout)
+            if py is not None:
+                res = dfa_identify(train, test, str(py), dfaid_timeout)
                 case["results"]["dfa-identify"] = res
             else:
                 case["results"]["dfa-identify"] = {"status": "not installed"}
@@ -399,8 +415,9 @@ def run(quick: bool, targets: str = "all", competitor_python: str | None = None,
                 f"{k}={v.get('states')}/{v.get('time_s', float('nan')):.3g}s"
                 for k, v in case["results"].items()), file=sys.stderr)
     return {"quick": quick, "smoke": smoke, "targets": targets,
-            "dfaid_timeout_s": dfaid_timeout, "cases": cases,
-            "goals": goals(cases)}
+            "dfaid_timeout_s": dfaid_timeout, "cases": cases, "speedups": speedups(cases),
+            "competitors": {"dfa-identify": None if py is None
+                            else describe_competitor(DFA_IDENTIFY, py)}}
 
 
 def _ratios(cases: list[dict], ours: str, theirs: str, key: str = "time_s") -> list[float]:
@@ -413,35 +430,14 @@ def _ratios(cases: list[dict], ours: str, theirs: str, key: str = "time_s") -> l
     return out
 
 
-def goals(cases: list[dict]) -> list[dict[str, Any]]:
-    spec = [
-        ("our RPNI (learn_dfa: + completion, minimisation, check) at least as fast as AALpy's",
-         "rpni", "aalpy-rpni", 1.0, "time_s"),
-        ("our RPNI (APTA + merging, what run_RPNI does) at least as fast as AALpy's",
-         "rpni", "aalpy-rpni", 1.0, "core_time_s"),
-        ("our SAT >= 5x faster than dfa-identify", "sat", "dfa-identify", 5.0, "time_s"),
-        ("our L* faster than AALpy's L* (open oracle)", "lstar-open", "aalpy-lstar-open", 1.0,
-         "time_s"),
-    ]
-    out = []
-    for text, ours, theirs, need, key in spec:
-        r = _ratios(cases, ours, theirs, key)
-        figure = (f"min {min(r):.2f}x, median {statistics.median(r):.2f}x over {len(r)} cases"
-                  if r else "no cases")
-        out.append({
-            "goal": text,
-            "figure": figure,
-            "speedups": r,
-            "median_speedup": statistics.median(r) if r else None,
-            "min_speedup": min(r) if r else None,
-            "met": bool(r) and min(r) >= need,
-        })
-    return out
+def speedups(cases: list[dict]) -> dict[str, list[float]]:
+    """Goal id -> the speed-ups of :data:`SPEEDUPS` over ``cases`` (their time / ours)."""
+    return {gid: _ratios(cases, ours, theirs, key)
+            for gid, (ours, theirs, key) in SPEEDUPS.items()}
 
 
 def markdown(result: dict) -> str:
-    mode = "smoke" if result.get("smoke") else "quick" if result["quick"] else "full"
-    lines = [f"## DFA learning from labelled traces ({mode})",
+    lines = [f"## DFA learning from labelled traces ({result_mode(result)})",
              ""]
     header = ["target", "traces", "method", "states (true)", "time s", "accuracy", "BCR",
               "equivalent"]
@@ -458,11 +454,8 @@ def markdown(result: dict) -> str:
             ])
     lines.append(md_table(header, rows))
     lines += ["", "Goals (speedup = their time / our time, per case):", ""]
-    grows = [[g["goal"], g["figure"], "yes" if g["met"] else "no"] for g in result["goals"]]
+    grows = [[g["goal"], g["figure"], met_text(g["met"])] for g in goals_for(NAME, result)]
     lines.append(md_table(["goal", "figure (speedup)", "met"], grows))
-    from benchmarks.common import machine_info
-
-    mi = machine_info()
     lines += [
         "",
         "States: ours and AALpy's are minimal complete DFAs over all 2**k symbols (symbols "
@@ -472,27 +465,19 @@ def markdown(result: dict) -> str:
         "Oncina & Garcia's, see docs/learning.md), so their times are for different amounts "
         "of merging on the same data. L* runs (ours and AALpy's) stop once a hypothesis "
         f"exceeds {LSTAR_MAX_STATES} states (status capped, time until then).",
-        "",
-        f"Machine: {mi['cpu']}, {mi['cores']} cores; python {mi['python']}.",
-        f"Command: `python -m benchmarks.dfa_learning "
-        f"{'--smoke ' if result.get('smoke') else '--quick ' if result['quick'] else ''}"
-        f"--targets {result['targets']} --dfaid-timeout {result.get('dfaid_timeout_s') or 0:g}`",
     ]
     return "\n".join(lines)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="200 traces, few targets")
-    ap.add_argument("--smoke", action="store_true", help="2 targets, 200 traces (seconds)")
+    ap = bench_parser(__doc__, NAME, quick_help="200 traces, few targets",
+                      smoke_help="2 targets, 200 traces (seconds)")
     ap.add_argument("--targets", choices=["all", "formulas", "random"], default="all")
-    ap.add_argument("--competitor-python", default=None,
-                    help=f"python of the dfa-identify venv (default $RBIL_DFAID_PYTHON or "
-                         f"{DEFAULT_DFAID})")
+    add_competitor_option(ap, DFA_IDENTIFY)
     ap.add_argument("--dfaid-timeout", type=float, default=None,
                     help="seconds per dfa-identify run (default 60 with --quick, else 600)")
     args = ap.parse_args()
-    result = run(args.quick, args.targets, args.competitor_python, smoke=args.smoke,
+    result = run(args.quick, args.targets, args.dfaid_python, smoke=args.smoke,
                  dfaid_timeout=args.dfaid_timeout)
     path = write_result(NAME, result, markdown(result))
     print(markdown(result))

@@ -1,14 +1,18 @@
 """Benchmark: LTLf/LDLf -> minimal DFA compile time, ours vs flloat 0.3.0 vs ltlf2dfa + MONA.
 
-Goal: every task compiles in < 0.1 s and at least 100x faster than flloat.
+Goals ``ltlf_time`` and ``ltlf_vs_flloat`` (thresholds ``benchmarks.common.LTLF_TIME_S`` and
+``LTLF_SPEEDUP_VS_FLLOAT``): every task compiles fast, and much faster than flloat.
 
 Competitors run in their own virtual environments, in a subprocess, one formula per process
 with a per-formula timeout (a formula flloat cannot finish in time is reported as
-``> timeout``, and the speed-up as a lower bound). Setup (never into the project's venv)::
+``> timeout``, and the speed-up as a lower bound). Setup, never into the project's venv
+(``$BENCH``: a folder of your choice outside the repository)::
 
-    python3 -m venv /work/bench/flloat && /work/bench/flloat/bin/pip install flloat==0.3.0
+    python3 -m venv "$BENCH/flloat" && "$BENCH/flloat/bin/pip" install flloat==0.3.0
     apt-get install mona            # Debian bookworm: mona 1.4-18
-    python3 -m venv /work/bench/ltlf2dfa && /work/bench/ltlf2dfa/bin/pip install ltlf2dfa
+    python3 -m venv "$BENCH/ltlf2dfa" && "$BENCH/ltlf2dfa/bin/pip" install ltlf2dfa
+    export RBIL_FLLOAT_PYTHON="$BENCH/flloat/bin/python"
+    export RBIL_LTLF2DFA_PYTHON="$BENCH/ltlf2dfa/bin/python"
 
 Run from the repository root::
 
@@ -16,24 +20,37 @@ Run from the repository root::
     python -m benchmarks.ltlf_compile              # all formulas, flloat timeout 600 s each
     python -m benchmarks.ltlf_compile --smoke      # 2 formulas, seconds (harness check)
 
-Competitor interpreters: ``--flloat-python`` / ``$RBIL_FLLOAT_PYTHON`` (default
-``/work/bench/flloat/bin/python``), ``--ltlf2dfa-python`` / ``$RBIL_LTLF2DFA_PYTHON`` (default
-``/work/bench/ltlf2dfa/bin/python``; needs ``mona`` on ``PATH``). A missing one is reported as
-"not installed" in its column. Times are wall-clock seconds of parse + DFA construction
-(ours includes minimisation); flloat's parser object is built outside the timed region.
+Competitor interpreters: ``--flloat-python`` or else ``$RBIL_FLLOAT_PYTHON``;
+``--ltlf2dfa-python`` or else ``$RBIL_LTLF2DFA_PYTHON`` (needs ``mona`` on ``PATH``). There is
+no default: one not given, or not found, is "not installed" in its column, its goal "not
+measured", and the benchmark still succeeds. The result records each competitor's version, not
+its path. Times are wall-clock seconds of parse + DFA construction (ours includes
+minimisation); flloat's parser object is built outside the timed region.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
 import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import md_table, repeat_timing, write_result
+from benchmarks.common import (
+    FLLOAT,
+    LTLF2DFA,
+    LTLF_SPEEDUP_VS_FLLOAT,
+    LTLF_TIME_S,
+    add_competitor_option,
+    bench_parser,
+    describe_competitor,
+    locate,
+    md_table,
+    met_text,
+    repeat_timing,
+    timing_summary,
+    write_result,
+)
 
 NAME = "ltlf_compile"
 
@@ -61,48 +78,42 @@ TASKS: list[tuple[str, str, str, tuple[str, ...], bool]] = [
      f"<{_NONE8}; " + f"; {_NONE8}; ".join(_SEQ10) + ">tt", _F8, False),
 ]
 
-_FLLOAT_CHILD = r"""
+# one formula in a competitor's interpreter (argv: tool, logic, formula, repeats, budget s):
+# ``repeats`` timed parse + construction runs, one JSON line each, stopping once over budget
+_CHILD = r"""
 import json, sys, time
-from flloat.parser.ltlf import LTLfParser
-from flloat.parser.ldlf import LDLfParser
-logic, text, repeats, budget = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
-parser = LTLfParser() if logic == "ltlf" else LDLfParser()
+tool, logic, text = sys.argv[1], sys.argv[2], sys.argv[3]
+repeats, budget = int(sys.argv[4]), float(sys.argv[5])
+if tool == "flloat":
+    from flloat.parser.ldlf import LDLfParser
+    from flloat.parser.ltlf import LTLfParser
+    parser = LTLfParser() if logic == "ltlf" else LDLfParser()
+    build, size = (lambda f: f.to_automaton()), (lambda dfa: {"states": len(dfa.states)})
+else:
+    from ltlf2dfa.parser.ltlf import LTLfParser
+    parser = LTLfParser()
+    build, size = (lambda f: f.to_dfa()), (lambda dot: {})
 spent = 0.0
 for _ in range(repeats):
     t0 = time.perf_counter()
-    dfa = parser(text).to_automaton()
+    out = build(parser(text))
     dt = time.perf_counter() - t0
     spent += dt
-    print(json.dumps({"time": dt, "states": len(dfa.states)}), flush=True)
-    if spent > budget:
-        break
-"""
-
-_LTLF2DFA_CHILD = r"""
-import json, sys, time
-from ltlf2dfa.parser.ltlf import LTLfParser
-logic, text, repeats, budget = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
-parser = LTLfParser()
-spent = 0.0
-for _ in range(repeats):
-    t0 = time.perf_counter()
-    dot = parser(text).to_dfa()
-    dt = time.perf_counter() - t0
-    spent += dt
-    print(json.dumps({"time": dt}), flush=True)
+    print(json.dumps({"time": dt, **size(out)}), flush=True)
     if spent > budget:
         break
 """
 
 
-def _competitor(python: str | None, child: str, logic: str, text: str, repeats: int,
+def _competitor(python: Path | None, tool: str, logic: str, text: str, repeats: int,
                 timeout: float) -> dict[str, Any]:
-    """Time one formula in a competitor's interpreter; ``status`` is ok/timeout/error/missing."""
-    if not python or not Path(python).exists():
+    """Time one formula in a competitor's interpreter (``tool``: ``"flloat"`` or
+    ``"ltlf2dfa"``); ``status`` is ok / timeout / error / not installed (``python`` None)."""
+    if python is None:
         return {"status": "not installed"}
     try:
         proc = subprocess.run(
-            [python, "-c", child, logic, text, str(repeats), str(timeout / 3)],
+            [str(python), "-c", _CHILD, tool, logic, text, str(repeats), str(timeout / 3)],
             capture_output=True, text=True, timeout=timeout,
         )
         out, status = proc.stdout, "ok" if proc.returncode == 0 else "error"
@@ -118,10 +129,7 @@ def _competitor(python: str | None, child: str, logic: str, text: str, repeats: 
     if err:
         res["error"] = err[0][:200]
     if runs:
-        times = sorted(r["time"] for r in runs)
-        res.update(median=times[len(times) // 2] if len(times) % 2 else
-                   (times[len(times) // 2 - 1] + times[len(times) // 2]) / 2,
-                   min=times[0], max=times[-1], repeats=len(times))
+        res.update(timing_summary([r["time"] for r in runs]))
         if "states" in runs[0]:
             res["states"] = runs[0]["states"]
     if status == "timeout" and not runs:
@@ -145,10 +153,7 @@ def run(quick: bool, flloat_python: str | None = None, ltlf2dfa_python: str | No
         timeout: float | None = None, smoke: bool = False) -> dict[str, Any]:
     from rbil_jax.automata.logic import compile_ldlf, compile_ltlf
 
-    flloat_python = flloat_python or os.environ.get(
-        "RBIL_FLLOAT_PYTHON", "/work/bench/flloat/bin/python")
-    ltlf2dfa_python = ltlf2dfa_python or os.environ.get(
-        "RBIL_LTLF2DFA_PYTHON", "/work/bench/ltlf2dfa/bin/python")
+    fl_py, l2d_py = locate(FLLOAT, flloat_python), locate(LTLF2DFA, ltlf2dfa_python)
     have_mona = shutil.which("mona") is not None
     quick = quick or smoke
     timeout = timeout or (30.0 if smoke else 60.0 if quick else 600.0)
@@ -166,13 +171,13 @@ def run(quick: bool, flloat_python: str | None = None, ltlf2dfa_python: str | No
         if quick and not cheap:
             fl = {"status": "skipped", "why": "skipped (quick mode)"}
         else:
-            fl = _competitor(flloat_python, _FLLOAT_CHILD, logic, text, comp_repeats, timeout)
+            fl = _competitor(fl_py, "flloat", logic, text, comp_repeats, timeout)
         if logic != "ltlf":
             mona = {"status": "skipped", "why": "n/a (LTLf only)"}
         elif not have_mona:
             mona = {"status": "not installed"}
         else:
-            mona = _competitor(ltlf2dfa_python, _LTLF2DFA_CHILD, logic, text,
+            mona = _competitor(l2d_py, "ltlf2dfa", logic, text,
                                1 if smoke else 3 if quick else 10, timeout)
         if "median" in fl:
             ratio, ratio_txt = fl["median"] / ours["median"], None
@@ -184,25 +189,29 @@ def run(quick: bool, flloat_python: str | None = None, ltlf2dfa_python: str | No
             "task": name, "logic": logic, "formula": text, "fluents": list(fluents),
             "states": dfa.n_states, "ours": ours, "flloat": fl, "ltlf2dfa_mona": mona,
             "speedup_vs_flloat": ratio, "speedup_note": ratio_txt,
-            "under_0.1s": ours["median"] < 0.1,
-            "speedup_goal": None if ratio is None else ratio >= 100,
+            "under_time_goal": ours["median"] < LTLF_TIME_S,
+            "speedup_goal": None if ratio is None else ratio >= LTLF_SPEEDUP_VS_FLLOAT,
         })
 
-    time_goal = all(r["under_0.1s"] for r in rows)
+    time_goal = all(r["under_time_goal"] for r in rows)
     measured = [r for r in rows if r["speedup_goal"] is not None]
-    speed_goal = bool(measured) and all(r["speedup_goal"] for r in measured)
+    # None: flloat measured on no task (not installed, or skipped), so not measured
+    speed_goal = all(r["speedup_goal"] for r in measured) if measured else None
     return {
         "quick": quick, "smoke": smoke, "timeout_s": timeout, "rows": rows,
-        "goal": "each task < 0.1 s and >= 100x faster than flloat 0.3.0",
+        "goal": f"each task < {LTLF_TIME_S:g} s and >= {LTLF_SPEEDUP_VS_FLLOAT:g}x faster "
+                "than flloat 0.3.0",
         "goal_time_met": time_goal,
         "goal_speedup_met": speed_goal,
         "speedup_measured_on": [r["task"] for r in measured],
+        "competitors": {c.name: None if py is None else describe_competitor(c, py)
+                        for c, py in ((FLLOAT, fl_py), (LTLF2DFA, l2d_py))},
     }
 
 
-def markdown(result: dict[str, Any], command: str) -> str:
+def markdown(result: dict[str, Any]) -> str:
     header = ["task", "logic", "k", "states", "ours (median, min–max)", "flloat 0.3.0",
-              "speed-up vs flloat", "ltlf2dfa + MONA", "< 0.1 s"]
+              "speed-up vs flloat", "ltlf2dfa + MONA", f"< {LTLF_TIME_S:g} s"]
     table = []
     for r in result["rows"]:
         o = r["ours"]
@@ -215,44 +224,33 @@ def markdown(result: dict[str, Any], command: str) -> str:
             f"{o['median'] * 1e3:.2f} ms ({o['min'] * 1e3:.2f}–{o['max'] * 1e3:.2f}, "
             f"n={o['repeats']})",
             _fmt_time(r["flloat"]), sp_txt, _fmt_time(r["ltlf2dfa_mona"]),
-            "yes" if r["under_0.1s"] else "**no**",
+            "yes" if r["under_time_goal"] else "**no**",
         ])
-    yes = lambda b: "met" if b else "**not met**"  # noqa: E731
     lines = [
         "## LTLf/LDLf -> DFA compile time",
         "",
         md_table(header, table),
         "",
-        f"Goal: {result['goal']}. Time goal: {yes(result['goal_time_met'])}. Speed-up goal: "
-        f"{yes(result['goal_speedup_met'])} (on the tasks flloat was run on: "
+        f"Goal: {result['goal']}. Time goal: {met_text(result['goal_time_met'])}. Speed-up "
+        f"goal: {met_text(result['goal_speedup_met'])} (on the tasks flloat was run on: "
         f"{', '.join(result['speedup_measured_on']) or 'none'}; a timeout gives a lower bound).",
         "",
         f"Per-formula competitor timeout {result['timeout_s']:.0f} s; competitors run in "
         "their own venvs in a subprocess (see the script's docstring). "
         + ("Quick mode: flloat only on the cheap formulas, few repeats. " if result["quick"]
            else ""),
-        "",
-        f"Command: `{command}`",
     ]
     return "\n".join(lines)
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true", help="2 formulas, few repeats (seconds)")
-    p.add_argument("--flloat-python", default=None)
-    p.add_argument("--ltlf2dfa-python", default=None)
+    p = bench_parser(__doc__, NAME, smoke_help="2 formulas, few repeats (seconds)")
+    add_competitor_option(p, FLLOAT)
+    add_competitor_option(p, LTLF2DFA)
     p.add_argument("--timeout", type=float, default=None, help="per-formula competitor timeout")
     a = p.parse_args()
     result = run(a.quick, a.flloat_python, a.ltlf2dfa_python, a.timeout, smoke=a.smoke)
-    from benchmarks.common import machine_info
-
-    command = "python -m benchmarks.ltlf_compile" + (
-        " --smoke" if a.smoke else " --quick" if a.quick else "")
-    md = markdown(result, command)
-    info = machine_info()
-    md += f"\n\nMachine: {info['cpu']}, {info['cores']} cores, Python {info['python']}."
+    md = markdown(result)
     path = write_result(NAME, result, md)
     print(md)
     print(f"wrote {path}")

@@ -2,15 +2,16 @@
 configuration table (paper's L* with the open oracle, the original code's closed oracle, each
 with and without prefix labelling, the passive learners and the hybrid oracle).
 
-For each game, ``rbil_jax.imitate`` runs with its default config (what ``rbil run GAME`` does):
-that run gives the wall time per stage (goals: sapientino <= 2 min, minecraft <= 2 min,
-breakout <= 10 min) and the expert's episodes. The configuration table then relabels those same
-episodes (with / without prefixes), learns a DFA with every configuration, reports states,
-equivalence with the true DFA and held-out accuracy, and trains a learner with each *distinct*
-learned DFA (configurations that learn the same minimal DFA share one learner run), judged by the
-true DFA. A learned DFA that is not equivalent to the true one has its shortest counterexample
-shown; when the learner trained on it succeeds by the learned DFA but not by the true one, it
-exploited a shortcut.
+For each game, ``rbil_jax.imitate`` runs with its default config (what ``rbil run GAME`` does): that
+run gives the wall time per stage (goals ``pipeline_<game>``, limits
+``benchmarks.common.PIPELINE_LIMITS_S``; success goals ``success_<game>``,
+``benchmarks.common.SUCCESS_GOALS``) and the expert's episodes. The configuration table then
+relabels those same episodes (with / without prefixes), learns a DFA with every configuration,
+reports states, equivalence with the true DFA and held-out accuracy, and trains a learner with each
+*distinct* learned DFA (configurations that learn the same minimal DFA share one learner run),
+judged by the true DFA. A learned DFA that is not equivalent to the true one has its shortest
+counterexample shown; when the learner trained on it succeeds by the learned DFA but not by the true
+one, it exploited a shortcut.
 
     python -m benchmarks.pipeline                    # all games, full configuration table
     python -m benchmarks.pipeline --quick            # sapientino only, default config + table
@@ -25,13 +26,16 @@ Each entry records the command that measured it (``command``), so merged results
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
 from typing import Any
 
 from benchmarks.common import (
+    LSTAR_MAX_STATES,
+    PIPELINE_LIMITS_S,
+    SUCCESS_GOALS,
+    bench_parser,
     md_table,
     pretty_command,
     word,
@@ -50,8 +54,6 @@ CONFIGS = [  # (label, algorithm, oracle, prefixes)
     ("EDSM + prefixes", "edsm", "open", True),
     ("SAT + prefixes", "sat", "open", True),
 ]
-LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
-LSTAR_MAX_STATES = 300  # L* stops (a "capped" row) once a hypothesis exceeds this
 
 
 def _same(a, b) -> bool:
@@ -151,7 +153,7 @@ def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
     then, so a long run keeps what it measured). ``tasks``: several tasks per game (``task``
     is one); ``table_tasks``: the tasks that get the configuration table (default all);
     ``previous``: entries of an earlier result kept unless re-measured (same game and task)."""
-    games = games or (["sapientino"] if (quick or smoke) else list(LIMITS_S))
+    games = games or (["sapientino"] if (quick or smoke) else list(PIPELINE_LIMITS_S))
     todo = tasks or [task]
     results: list[dict] = []
     out: dict[str, Any] = {}
@@ -199,7 +201,7 @@ def markdown(result: dict) -> str:
     rows = []
     for r in result["games"]:
         t = r["timings_s"]
-        limit = LIMITS_S.get(r["game"])
+        limit = PIPELINE_LIMITS_S.get(r["game"])
         rows.append([
             f"{r['game']} / {r['task']}", f"{r['wall_s']:.0f}",
             " ".join(f"{k} {v:.0f}" for k, v in t.items() if k != "total"),
@@ -214,7 +216,9 @@ def markdown(result: dict) -> str:
          "learned DFA states", "env steps expert / learner", "time goal"], rows))
     lines.append("")
     lines.append("Success rates are judged by the true DFA on 1000 episodes (quick/smoke: fewer); "
-                 "the success goals are expert/learner >= 0.95 (breakout learner >= 0.9).")
+                 "the success goals (expert / learner) are "
+                 + ", ".join(f"{g} >= {e:g} / {le:g}" for g, (e, le) in SUCCESS_GOALS.items())
+                 + ".")
     commands = sorted({r.get("command", "") for r in result["games"]} - {""})
     if len(commands) > 1:
         lines += ["", "Entries measured by (one run each, merged with `--merge`):"]
@@ -250,9 +254,7 @@ def markdown(result: dict) -> str:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--smoke", action="store_true")
+    p = bench_parser(__doc__, NAME)
     p.add_argument("--games", nargs="*")
     p.add_argument("--task")
     p.add_argument("--no-table", action="store_true")

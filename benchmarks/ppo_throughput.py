@@ -15,39 +15,57 @@ anchor, PureJaxRL's own ``purejaxrl/ppo.py`` ``make_train`` at the same config, 
 subprocess with gymnax 1.0's six-value ``step`` adapted by ``gymnax.wrappers.LegacyStepAPIWrapper``
 (applied at runtime around ``gymnax.make``; PureJaxRL's file is not edited or copied).
 
-Goals: ours >= 1.2x PureJaxRL's env-steps/s at comparable final return; bolt overhead <= 10%.
+Goals ``ppo_vs_purejaxrl`` (our env-steps/s over PureJaxRL's at equal final return) and
+``bolt_overhead``; their thresholds are ``benchmarks.common.PPO_VS_PUREJAXRL``,
+``EQUAL_RETURN_FRACTION`` and ``BOLT_OVERHEAD_MAX``.
 
-PureJaxRL setup (not committed; needs distrax; brax importable; navix is stood in for if
-missing, as only PureJaxRL's navix wrapper uses it)::
+PureJaxRL is not part of the repository; ``$BENCH`` below is a folder of your choice outside it.
+Set up (needs distrax; brax importable; navix is stood in for if missing, as only PureJaxRL's
+navix wrapper uses it)::
 
-    git clone https://github.com/luchris429/purejaxrl /work/bench/purejaxrl    # or fetch
-    python -m venv /work/bench/purejaxrl/venv
-    echo /work/venv/lib/python3.11/site-packages > \\
-        /work/bench/purejaxrl/venv/lib/python3.11/site-packages/workvenv.pth
-    /work/bench/purejaxrl/venv/bin/pip install distrax tfp-nightly dm-tree  # tfp 0.25: no
+    git clone https://github.com/luchris429/purejaxrl "$BENCH/purejaxrl"
+    python -m venv "$BENCH/purejaxrl/venv"
+    # let that venv see this project's packages (jax, gymnax, brax): a .pth file naming the
+    # project venv's site-packages (the first python is the project's)
+    SITE='import site; print(site.getsitepackages()[0])'
+    python -c "$SITE" > "$("$BENCH/purejaxrl/venv/bin/python" -c "$SITE")/project.pth"
+    "$BENCH/purejaxrl/venv/bin/pip" install distrax tfp-nightly dm-tree   # tfp-nightly, not 0.25
+    export RBIL_PUREJAXRL_PATH="$BENCH/purejaxrl/purejaxrl"
+    export RBIL_PUREJAXRL_PYTHON="$BENCH/purejaxrl/venv/bin/python"
 
-Run: ``python -m benchmarks.ppo_throughput [--quick] [--repeats N] [--purejaxrl PATH/purejaxrl]
-[--competitor-python PY]`` (or env ``PUREJAXRL_PATH`` / ``PUREJAXRL_PYTHON``); without them
-the anchor is skipped with a message and the goal is reported as not measured.
+Run: ``python -m benchmarks.ppo_throughput [--quick] [--repeats N] [--purejaxrl FOLDER]
+[--purejaxrl-python PY]``; the options override ``$RBIL_PUREJAXRL_PATH`` (the folder holding
+PureJaxRL's ``ppo.py``) and ``$RBIL_PUREJAXRL_PYTHON``. Without them (or where they point at
+nothing) the anchor is not run, its goal reads "not measured", and the benchmark still succeeds.
+The result names PureJaxRL by its commit, not its path.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import machine_info, md_table, write_result
+from benchmarks.common import (
+    PUREJAXRL,
+    PUREJAXRL_PYTHON,
+    add_competitor_option,
+    bench_parser,
+    describe_competitor,
+    goal_lines,
+    locate,
+    md_table,
+    timing_summary,
+    write_result,
+)
 
 NAME = "ppo_throughput"
-DEFAULT_PJR = Path("/work/bench/purejaxrl/purejaxrl")
-DEFAULT_PJR_PY = Path("/work/bench/purejaxrl/venv/bin/python")
 # rounds of the three runs: this 2-core VM's speed drifts by up to 20% between minutes, so
 # an odd number well above 3 for the medians
 REPEATS = 9
@@ -90,16 +108,23 @@ class _Ours:
     def result(self) -> dict:
         ret = np.asarray(self.out.metrics["episode_return"])
         steps = self.cfg.num_updates * self.cfg.batch_size
-        med = float(np.median(self.times))
-        return {
-            "env_steps": steps,
-            "compile_s": self.compile_s,
-            "seconds": med,
-            "steps_per_s": steps / med,
-            "final_return": float(ret[-1]),
-            "timing": {"median": med, "min": min(self.times), "max": max(self.times),
-                       "repeats": len(self.times), "times": list(self.times)},
-        }
+        return run_summary(steps, self.compile_s, self.times, float(ret[-1]))
+
+
+def run_summary(env_steps: int, compile_s: float, times: list[float],
+                final_return: float | None) -> dict:
+    """One run's figures from its timed calls (ours or PureJaxRL's): env steps, compile
+    seconds, the median call's seconds and steps/s, the final return, and ``timing``
+    (:func:`benchmarks.common.timing_summary` plus every call's ``times``)."""
+    timing = {**timing_summary(times), "times": list(times)}
+    return {
+        "env_steps": env_steps,
+        "compile_s": compile_s,
+        "seconds": timing["median"],
+        "steps_per_s": env_steps / timing["median"],
+        "final_return": final_return,
+        "timing": timing,
+    }
 
 
 PJR_SCRIPT = r"""
@@ -144,40 +169,55 @@ done = np.asarray(m["returned_episode"][-1])
 rets = np.asarray(m["returned_episode_returns"][-1])
 steps = config["NUM_UPDATES"] * config["NUM_STEPS"] * config["NUM_ENVS"]
 print("RESULT " + json.dumps({"env_steps": int(steps), "compile_s": compile_s,
-    "times": times, "final_return": float(rets[done].mean()) if done.any() else None}))
+    "times": times, "final_return": float(rets[done].mean()) if done.any() else None,
+    "jax": jax.__version__}))
 """
 
 
-def _time_purejaxrl(path: Path, python: Path, total: int, repeats: int) -> dict:
-    """PureJaxRL's run in a subprocess: ``repeats`` timed calls after one compile."""
+@dataclass(frozen=True)
+class PureJaxRLInstall:
+    """Where PureJaxRL is: ``folder`` holds its ``ppo.py``; ``python`` runs it."""
+
+    folder: Path
+    python: Path
+
+
+def find_purejaxrl(folder: str | None = None,
+                   python: str | None = None) -> PureJaxRLInstall | None:
+    """PureJaxRL from ``--purejaxrl`` / ``--purejaxrl-python`` (``folder``, ``python``), else
+    ``$RBIL_PUREJAXRL_PATH`` / ``$RBIL_PUREJAXRL_PYTHON``; ``None`` (with a message on stderr)
+    when either is not given, does not exist, or the folder holds no ``ppo.py``."""
+    where, py = locate(PUREJAXRL, folder), locate(PUREJAXRL_PYTHON, python)
+    if where is None or py is None:
+        return None
+    if not (where / "ppo.py").is_file():
+        print(f"PureJaxRL: not measured ({where} holds no ppo.py: give the clone's purejaxrl/ "
+              "folder)", file=sys.stderr)
+        return None
+    return PureJaxRLInstall(where, py)
+
+
+def _time_purejaxrl(pjr: PureJaxRLInstall, total: int, repeats: int) -> dict:
+    """PureJaxRL's run in a subprocess: ``repeats`` timed calls after one compile; its raw
+    result (``env_steps``, ``compile_s``, ``times``, ``final_return``, ``jax``)."""
     cfg = {**CONFIG, "total": total}
     cfg.pop("hidden_sizes")  # PureJaxRL's network is fixed at 64x64
     proc = subprocess.run(
-        [str(python), "-c", PJR_SCRIPT, str(path), json.dumps(cfg), str(repeats)],
+        [str(pjr.python), "-c", PJR_SCRIPT, str(pjr.folder), json.dumps(cfg), str(repeats)],
         capture_output=True, text=True, timeout=3600,
         env={**os.environ, "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "")},
     )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode or not lines:
         raise RuntimeError(f"PureJaxRL run failed (rc {proc.returncode}):\n{proc.stderr[-3000:]}")
-    r = json.loads(lines[-1][len("RESULT "):])
-    return {**_pjr_summary([r]), "raw": r}
+    return json.loads(lines[-1][len("RESULT "):])
 
 
 def _pjr_summary(runs: list[dict]) -> dict:
     """Merge PureJaxRL subprocess results (each its own compile and timed calls)."""
     r = runs[-1]
-    times = [t for x in runs for t in x["times"]]
-    med = float(np.median(times))
-    return {
-        "env_steps": r["env_steps"],
-        "compile_s": r["compile_s"],
-        "seconds": med,
-        "steps_per_s": r["env_steps"] / med,
-        "final_return": r["final_return"],
-        "timing": {"median": med, "min": min(times), "max": max(times),
-                   "repeats": len(times)},
-    }
+    return run_summary(r["env_steps"], r["compile_s"], [t for x in runs for t in x["times"]],
+                       r["final_return"])
 
 
 def bolted_breakout():
@@ -196,8 +236,11 @@ def bolted_breakout():
     return env, gparams
 
 
-def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None = None,
+def run(quick: bool, purejaxrl: str | None = None, purejaxrl_python: str | None = None,
         smoke: bool = False, repeats: int = REPEATS) -> dict:
+    """The three runs taking turns, ``repeats`` rounds (1 in smoke mode). ``purejaxrl`` /
+    ``purejaxrl_python``: PureJaxRL's folder and python (:func:`find_purejaxrl`); without it
+    ``result["purejaxrl"]`` is ``None`` and its goal is not measured."""
     import gymnax
 
     quick = quick or smoke
@@ -208,36 +251,31 @@ def run(quick: bool, purejaxrl: str | None = None, competitor_python: str | None
     genv, gparams = gymnax.make("Breakout-MinAtar")
     benv, bparams = bolted_breakout()
     bare, bolted = _Ours(genv, gparams, total), _Ours(benv, bparams, total)
-    pjr_path = Path(purejaxrl or os.environ.get("PUREJAXRL_PATH") or DEFAULT_PJR)
-    pjr_py = Path(competitor_python or os.environ.get("PUREJAXRL_PYTHON") or DEFAULT_PJR_PY)
-    have_pjr = (pjr_path / "ppo.py").exists() and pjr_py.exists()
+    pjr = find_purejaxrl(purejaxrl, purejaxrl_python)
     pjr_runs = []
     # the three runs take turns, so that a drift of the machine's speed (other jobs, clock)
     # falls on all of them alike: each round times bare, bolted and PureJaxRL once
     for _ in range(repeats):
         bare.time_once()
         bolted.time_once()
-        if have_pjr:
-            pjr_runs.append(_time_purejaxrl(pjr_path, pjr_py, total, 1)["raw"])
+        if pjr is not None:
+            pjr_runs.append(_time_purejaxrl(pjr, total, 1))
     ours, bolt = bare.result(), bolted.result()
     result = {"quick": quick, "smoke": smoke, "config": {**CONFIG, "total_timesteps": total},
-              "ours": ours, "ours_bolt": bolt, "interleaved": True}
-    if have_pjr:
+              "ours": ours, "ours_bolt": bolt, "interleaved": True, "purejaxrl": None}
+    if pjr is not None:
         result["purejaxrl"] = _pjr_summary(pjr_runs)
-        result["purejaxrl"]["path"] = str(pjr_path)
+        # named by commit (and its jax), never by the path it has on this machine
+        result["purejaxrl"]["source"] = {**describe_competitor(PUREJAXRL, pjr.folder),
+                                         "jax": pjr_runs[-1].get("jax")}
         # paired by round (the runs of a round follow each other): a drift of the machine's
         # speed between rounds cancels in these, not in the ratio of the medians
         result["round_speedups"] = [
             p["times"][0] / o for p, o in zip(pjr_runs, bare.times, strict=True)
         ]
-    else:
-        print(f"PureJaxRL anchor skipped: need {pjr_path}/ppo.py and {pjr_py} "
-              "(see this module's docstring; --purejaxrl / --competitor-python)", file=sys.stderr)
-        result["purejaxrl"] = None
+        result["speedup_vs_purejaxrl"] = ours["steps_per_s"] / result["purejaxrl"]["steps_per_s"]
     result["bolt_overhead"] = 1.0 - bolt["steps_per_s"] / ours["steps_per_s"]
     result["round_bolt_overheads"] = round_overheads(result)
-    if result["purejaxrl"]:
-        result["speedup_vs_purejaxrl"] = ours["steps_per_s"] / result["purejaxrl"]["steps_per_s"]
     return result
 
 
@@ -249,7 +287,6 @@ def round_overheads(result: dict) -> list[float]:
 
 
 def markdown(result: dict) -> str:
-    info = machine_info()
     rows = []
     for label, key in (("rbil_jax PPO", "ours"), ("rbil_jax PPO + bolt", "ours_bolt"),
                        ("PureJaxRL ppo.py", "purejaxrl")):
@@ -259,52 +296,32 @@ def markdown(result: dict) -> str:
                          r["final_return"] if r["final_return"] is not None else "n/a"])
         else:
             rows.append([label, "not run", "", "", "", ""])
-    sp = result.get("speedup_vs_purejaxrl")
-    ov = result["bolt_overhead"]
-    rounds = result.get("round_speedups")
-    goals = [
-        "- speed-up vs PureJaxRL: "
-        + (f"{sp:.2f}x (goal >= 1.2x at comparable return: {'met' if sp >= 1.2 else 'not met'})"
-           if sp is not None else "not measured (PureJaxRL not available)"),
-        *([f"- per round (PureJaxRL's run time / ours, the same round): median "
-           f"{np.median(rounds):.2f}x, {min(rounds):.2f}-{max(rounds):.2f}x over {len(rounds)}"]
-          if rounds else []),
-        f"- bolt overhead: {100 * ov:.1f}% (goal <= 10%: {'met' if ov <= 0.10 else 'not met'})",
-        *([f"- bolt overhead per round (the bolted run after the bare one): median "
-           f"{100 * np.median(per):.1f}%, {100 * min(per):.1f}% to {100 * max(per):.1f}%"]
-          if (per := result.get("round_bolt_overheads")) else []),
-    ]
+    commit = ((result.get("purejaxrl") or {}).get("source") or {}).get("commit")
     mode = "quick, 1e5 steps" if result["quick"] else "1e6 steps"
     return "\n".join([
         f"### PPO throughput, gymnax Breakout-MinAtar ({mode})",
         "",
         "PureJaxRL's MinAtar config (64 envs x 128 steps, 4 epochs, 8 minibatches, lr 5e-3, "
         "relu 64x64); compile excluded, median of "
-        f"{result['ours']['timing']['repeats']} runs, the three runs taking turns.",
+        f"{result['ours']['timing']['repeats']} runs, the three runs taking turns"
+        + (f"; PureJaxRL at commit `{commit[:12]}`" if commit else "") + ".",
         "",
         md_table(["run", "env steps", "compile s", "run s", "env steps/s", "final return"],
                  rows),
         "",
-        *goals,
-        "",
-        f"Machine: {info['cpu']}, {info['cores']} cores, jax {info.get('jax')} "
-        f"({info.get('backend')}). Command: `python -m benchmarks.{NAME}"
-        + (" --quick`" if result["quick"] else "`"),
+        *goal_lines(NAME, result),
     ])
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="1e5 env steps instead of 1e6")
-    ap.add_argument("--smoke", action="store_true", help="2 updates, 1 repeat (harness check)")
+    ap = bench_parser(__doc__, NAME, quick_help="1e5 env steps instead of 1e6",
+                      smoke_help="2 updates, 1 repeat (harness check)")
     ap.add_argument("--repeats", type=int, default=REPEATS,
                     help=f"rounds of the three runs (default {REPEATS})")
-    ap.add_argument("--purejaxrl", default=None,
-                    help="folder holding PureJaxRL's ppo.py (env PUREJAXRL_PATH)")
-    ap.add_argument("--competitor-python", default=None,
-                    help="python with distrax for PureJaxRL (env PUREJAXRL_PYTHON)")
+    add_competitor_option(ap, PUREJAXRL)
+    add_competitor_option(ap, PUREJAXRL_PYTHON)
     args = ap.parse_args()
-    result = run(args.quick, args.purejaxrl, args.competitor_python, smoke=args.smoke,
+    result = run(args.quick, args.purejaxrl, args.purejaxrl_python, smoke=args.smoke,
                  repeats=args.repeats)
     md = markdown(result)
     write_result(NAME, result, md)

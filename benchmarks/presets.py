@@ -23,17 +23,13 @@ import time
 
 import jax
 
-from benchmarks.common import machine_info, md_table, merge_main
+from benchmarks.common import PRESET_SUCCESS, machine_info, md_table, merge_main
 
 NAME = "presets"
 ENVS = {  # env -> game
     "sapientino-omni": "sapientino", "sapientino-diff": "sapientino",
     "minecraft-teleport": "minecraft", "minecraft-diff": "minecraft",
     "breakout-bullets": "breakout", "breakout-ball": "breakout",
-}
-GOALS = {  # issue 5: success judged by the true DFA on 1000 episodes
-    "sapientino-omni": 0.95, "sapientino-diff": 0.95, "minecraft-teleport": 0.95,
-    "minecraft-diff": 0.95, "breakout-bullets": 0.95, "breakout-ball": 0.9,
 }
 ABLATION = {  # label -> PPOConfig overrides on the variant-B preset
     "shared head, no uniform term": {"dfa_heads": False, "uniform_coef": 0.0},
@@ -92,8 +88,9 @@ def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
 
 def markdown(result: dict) -> str:
     rows = [[r["env"], r["task"], f"{r['env_steps']:,}", f"{r['wall_s']:.0f}",
-             f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}", GOALS[r["env"]],
-             "met" if r["success_sampled"] >= GOALS[r["env"]] else "**not met**"]
+             f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}",
+             PRESET_SUCCESS[r["env"]],
+             "met" if r["success_sampled"] >= PRESET_SUCCESS[r["env"]] else "**not met**"]
             for r in result["presets"]]
     out = [
         "## PPO presets with the true task bolt", "",

@@ -28,7 +28,6 @@ Run from the repository root::
 
 from __future__ import annotations
 
-import argparse
 import os
 import resource
 import sys
@@ -39,12 +38,15 @@ import jax
 import numpy as np
 
 from benchmarks.common import (
+    bench_parser,
     machine_info,
     machine_label,
     md_table,
+    rates,
     repeat_timing,
+    result_mode,
     result_stem,
-    results_dir,
+    results_file,
     write_result,
 )
 from benchmarks.env_throughput import measure
@@ -195,9 +197,7 @@ def ppo_point(env, params, num_envs: int, seeds: int, updates: int,
     ret = np.asarray(out["r"].metrics["episode_return"])
     return {
         "num_envs": num_envs, "seeds": seeds, "updates": cfg.num_updates,
-        "env_steps": steps, "compile_s": compile_s, "timing": t,
-        "steps_per_s_median": steps / t["median"], "steps_per_s_min": steps / t["max"],
-        "steps_per_s_max": steps / t["min"],
+        "env_steps": steps, "compile_s": compile_s, "timing": t, **rates(steps, t),
         "final_return_mean": float(np.mean(ret[..., -1])),
         **mem.as_dict(),
     }
@@ -307,7 +307,7 @@ def markdown(result: dict[str, Any], png_name: str) -> str:
     ppo_header = ["num_envs", "seeds", "env steps", "compile s", "steps/s (median)",
                   "min–max", "peak RSS MiB"]
     base = result["ppo_num_envs"][0]
-    mode = "smoke" if result.get("smoke") else "quick" if result["quick"] else "full"
+    mode = result_mode(result)
     scope = {r["rss_scope"] for r in result["env_scaling"] + result["ppo_num_envs"]}
     return "\n".join([
         f"## Scaling with num_envs and seeds ({mode})",
@@ -339,14 +339,11 @@ def markdown(result: dict[str, Any], png_name: str) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="up to 4096 envs, 2 updates")
-    ap.add_argument("--smoke", action="store_true", help="tiny sizes (harness check)")
-    a = ap.parse_args()
+    a = bench_parser(__doc__, NAME, quick_help="up to 4096 envs, 2 updates",
+                     smoke_help="tiny sizes (harness check)").parse_args()
     result = run(a.quick, smoke=a.smoke)
     info = machine_info()
-    png = results_dir(a.smoke) / f"{result_stem(NAME, info)}.png"
-    png.parent.mkdir(parents=True, exist_ok=True)
+    png = results_file(f"{result_stem(NAME, info)}.png", a.smoke)
     plot(result, png, f"{machine_label(info)}; {info['date']}")
     result["plot"] = png.name
     md = markdown(result, png.name)

@@ -17,7 +17,7 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.common import md_table, quick_smoke_main, results_dir
+from benchmarks.common import md_table, quick_smoke_main, results_file
 
 NAME = "shaping"
 MODES = ("none", "potential", "progress")
@@ -58,7 +58,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
             print(f"   final success per seed {np.round(rows[-1]['final_success'], 3)}",
                   flush=True)
     out = {"quick": quick, "smoke": smoke, "runs": rows}
-    plot(out, results_dir(smoke) / "shaping.png")
+    plot(out, results_file("shaping.png", smoke))
     return out
 
 
@@ -88,7 +88,6 @@ def plot(result: dict, path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue())
 
 
