@@ -1,16 +1,20 @@
 """The benchmark harness: every benchmark's ``--smoke`` run writes well-formed results into
 ``$RBIL_BENCH_RESULTS_DIR`` (never ``benchmarks/results``), competitors absent are recorded as
-"not installed" (never a figure), and ``--assemble`` builds RESULTS.md with the Goals table.
+"not installed" / "not measured" (never a figure, never an error), and ``--assemble`` builds
+RESULTS.md with the Goals table.
 
-No speed is asserted. Competitor interpreters are pointed at a path that does not exist, as in
-CI. The module smokes run two at a time (CI has 2 cores) with the runner's smoke XLA flags
-(cheapest code generation: compiling PPO is most of their time).
+No speed is asserted. As in CI, the competitors' environment variables either point at paths
+that do not exist (flloat, ltlf2dfa, dfa-identify) or are unset (PureJaxRL): both must read
+"not measured". The module smokes run two at a time (CI has 2 cores) with the runner's smoke
+XLA flags (cheapest code generation: compiling PPO is most of their time).
 """
 
 from __future__ import annotations
 
+import ast
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -26,13 +30,13 @@ from benchmarks import common  # noqa: E402
 from benchmarks.__main__ import BENCHMARKS, available, goals_table, load_results  # noqa: E402
 
 MISSING = "/nonexistent/competitor/bin/python"
+# given but absent; PureJaxRL's variables are left unset instead (see _env)
 COMPETITORS_ABSENT = {
-    "RBIL_FLLOAT_PYTHON": MISSING,
-    "RBIL_LTLF2DFA_PYTHON": MISSING,
-    "RBIL_DFAID_PYTHON": MISSING,
-    "PUREJAXRL_PATH": "/nonexistent/purejaxrl",
-    "PUREJAXRL_PYTHON": MISSING,
+    common.FLLOAT.env_var: MISSING,
+    common.LTLF2DFA.env_var: MISSING,
+    common.DFA_IDENTIFY.env_var: MISSING,
 }
+UNSET = (common.PUREJAXRL.env_var, common.PUREJAXRL_PYTHON.env_var)
 MODULES = available()
 
 # keys every result JSON has, and each benchmark's own
@@ -56,7 +60,8 @@ SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
 
 
 def _env(folder: Path) -> dict[str, str]:
-    return common.smoke_env({**os.environ, **COMPETITORS_ABSENT, "JAX_PLATFORMS": "cpu",
+    env = {k: v for k, v in os.environ.items() if k not in UNSET}
+    return common.smoke_env({**env, **COMPETITORS_ABSENT, "JAX_PLATFORMS": "cpu",
                              "RBIL_BENCH_RESULTS_DIR": str(folder), "PYTHONPATH": str(ROOT)})
 
 
@@ -158,6 +163,21 @@ def test_smoke_competitors_not_installed_are_recorded(smoke_dir):
     # figures we do measure are real numbers
     assert goals["ltlf_time"]["met"] in (True, False) and goals["ltlf_time"]["value"] > 0
     assert goals["bolt_overhead"]["met"] in (True, False)
+    assert ltlf["goal_speedup_met"] is None  # no flloat: not measured, not "not met"
+    assert ltlf["competitors"] == {"flloat": None, "ltlf2dfa": None}
+    assert dfa["competitors"] == {"dfa-identify": None}
+    # PureJaxRL's variables unset: the run says so and succeeds (the fixture checked rc 0)
+    log = (smoke_dir / "ppo_throughput.log").read_text()
+    assert "PureJaxRL: not measured (no location: give --purejaxrl" in log
+    assert "not measured" in (smoke_dir / "ppo_throughput.md").read_text()
+
+
+def test_smoke_results_record_no_competitor_path(smoke_dir):
+    """A competitor's location is machine-specific: no result file repeats it."""
+    for path in smoke_dir.glob("*.json"):
+        assert "/nonexistent" not in path.read_text(), path.name
+    for path in smoke_dir.glob("*.md"):
+        assert "/nonexistent" not in path.read_text(), path.name
 
 
 def test_smoke_scaling_sizes_and_plot(smoke_dir):
@@ -363,3 +383,178 @@ def test_ball_seeds_merge_keeps_the_rows_not_rerun():
     # a row stored for other seeds is not kept
     other = [{"label": old_label, "median_sampled": 0.5, "seeds_run": [0]}]
     assert [c["label"] for c in bs.merge_configs(fresh, other, [0, 1])] == [new_label]
+
+
+# --------------------------------------------------------------------------------------------
+# no machine-specific paths; competitors located by option or environment variable only
+# --------------------------------------------------------------------------------------------
+
+ABSOLUTE = re.compile(r"/(?:work|home|root|Users)/")
+TEXT_SUFFIXES = {".py", ".md", ".json", ".txt", ".toml", ".cfg", ".yaml", ".yml", ".sh"}
+
+
+def test_no_absolute_paths_in_benchmarks_or_docs():
+    """No file under benchmarks/ or docs/ (code, docstrings, stored results, RESULTS.md) names
+    a machine's folder: competitors and results are located by options / variables."""
+    files = [p for folder in ("benchmarks", "docs") for p in (ROOT / folder).rglob("*")
+             if p.is_file() and p.suffix in TEXT_SUFFIXES and "__pycache__" not in p.parts]
+    assert len(files) > 30  # the stored results and docs were found
+    hits = [f"{p.relative_to(ROOT)}:{i}: {line.strip()}" for p in files
+            for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1)
+            if ABSOLUTE.search(line)]
+    assert not hits, hits
+
+
+def test_absolute_path_pattern_catches_the_old_defaults():
+    for bad in ('DEFAULT = "/work/bench/dfaid/bin/python"', "/home/me/venv", '"/root/x"',
+                "/Users/me/bench"):
+        assert ABSOLUTE.search(bad), bad
+    for fine in ("$BENCH/purejaxrl", "benchmarks/results/x.json", "https://github.com/a/b",
+                 "/tmp/traces.json"):
+        assert not ABSOLUTE.search(fine), fine
+
+
+def test_locate_reads_the_option_then_the_variable_and_has_no_default(tmp_path, monkeypatch,
+                                                                      capsys):
+    c = common.DFA_IDENTIFY
+    monkeypatch.delenv(c.env_var, raising=False)
+    assert common.locate(c) is None
+    assert f"not measured (no location: give {c.option} or set ${c.env_var}" in (
+        capsys.readouterr().err)
+    monkeypatch.setenv(c.env_var, str(tmp_path / "absent"))
+    assert common.locate(c) is None
+    assert "does not exist" in capsys.readouterr().err
+    there = tmp_path / "python"
+    there.write_text("")
+    monkeypatch.setenv(c.env_var, str(there))
+    assert common.locate(c) == there
+    other = tmp_path / "other"
+    other.write_text("")
+    assert common.locate(c, str(other)) == other  # the option wins over the variable
+    assert common.locate(c, "") == there  # an empty option is no option
+
+
+def test_find_purejaxrl_missing_is_none_not_an_error(tmp_path, monkeypatch):
+    from benchmarks.ppo_throughput import PureJaxRLInstall, find_purejaxrl
+
+    for var in UNSET:
+        monkeypatch.delenv(var, raising=False)
+    assert find_purejaxrl() is None  # nothing given
+    assert find_purejaxrl(str(tmp_path / "nope"), sys.executable) is None  # not there
+    assert find_purejaxrl(str(tmp_path), sys.executable) is None  # there, but no ppo.py
+    (tmp_path / "ppo.py").write_text("")
+    monkeypatch.setenv(common.PUREJAXRL.env_var, str(tmp_path))
+    assert find_purejaxrl() is None  # the folder through the variable, but no python
+    monkeypatch.setenv(common.PUREJAXRL_PYTHON.env_var, sys.executable)
+    assert find_purejaxrl() == PureJaxRLInstall(tmp_path, Path(sys.executable))
+
+
+def test_ppo_throughput_options_and_old_spelling():
+    """``--purejaxrl-python`` and its older spelling ``--competitor-python`` give one value;
+    without either the parsed value is None (no default path)."""
+    import argparse
+
+    p = argparse.ArgumentParser()
+    common.add_competitor_option(p, common.PUREJAXRL)
+    common.add_competitor_option(p, common.PUREJAXRL_PYTHON)
+    assert vars(p.parse_args([])) == {"purejaxrl": None, "purejaxrl_python": None}
+    a = p.parse_args(["--purejaxrl", "X", "--competitor-python", "Y"])
+    assert (a.purejaxrl, a.purejaxrl_python) == ("X", "Y")
+
+
+def test_recorded_command_hides_competitor_locations(monkeypatch):
+    monkeypatch.setattr(sys, "argv", [str(ROOT / "benchmarks" / "ppo_throughput.py"), "--quick",
+                                      "--purejaxrl", "/somewhere/purejaxrl",
+                                      "--purejaxrl-python=/somewhere/python", "--repeats", "3"])
+    assert common._command() == ("python -m benchmarks.ppo_throughput --quick --purejaxrl "
+                                 "<path> --purejaxrl-python=<path> --repeats 3")
+
+
+def test_describe_competitor_names_version_or_commit(tmp_path):
+    """A competitor is recorded by name and version (pip) or commit (git clone), never by path;
+    unknown ones give None."""
+    numpy_like = common.Competitor("numpy", "--x", "X", "h", dist="numpy")
+    import numpy as np
+
+    got = common.describe_competitor(numpy_like, Path(sys.executable))
+    assert got == {"name": "numpy", "version": np.__version__}
+    absent = common.Competitor("nope", "--x", "X", "h", dist="no-such-dist-rbil")
+    assert common.describe_competitor(absent, Path(sys.executable))["version"] is None
+    assert common.describe_competitor(common.PUREJAXRL, tmp_path) == {
+        "name": "PureJaxRL", "commit": None}  # not a git checkout
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    assert common.describe_competitor(common.PUREJAXRL, ROOT)["commit"] == head
+
+
+def test_stored_ppo_throughput_names_purejaxrl_without_a_path():
+    data = json.loads((REAL / "ppo_throughput.json").read_text())
+    assert "path" not in data["purejaxrl"]
+    assert data["purejaxrl"]["source"]["name"] == "PureJaxRL"
+
+
+# --------------------------------------------------------------------------------------------
+# goal thresholds: defined in benchmarks/common.py only
+# --------------------------------------------------------------------------------------------
+
+# env_throughput.py is another engineer's file for now: its GOAL_RATIO moves to
+# common.ENV_VS_GYMNAX_RATIO when the branches merge
+THRESHOLD_PENDING = {"env_throughput.py": {"GOAL_RATIO"}}
+
+
+def test_goal_thresholds_live_only_in_common():
+    """No benchmark module but common.py defines a module-level goal or limit constant."""
+    found = {}
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        if path.name == "common.py":
+            continue
+        names = {t.id for node in ast.parse(path.read_text()).body
+                 if isinstance(node, ast.Assign | ast.AnnAssign)
+                 for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+                 if isinstance(t, ast.Name) and re.search("GOAL|LIMIT|THRESHOLD", t.id)}
+        names -= THRESHOLD_PENDING.get(path.name, set())
+        if names:
+            found[path.name] = sorted(names)
+    assert not found, found
+
+
+def test_goal_texts_follow_the_thresholds():
+    """The goal texts are written from the threshold constants, and the derivers judge by them."""
+    assert common.GOAL_TEXT["ppo_vs_purejaxrl"].startswith(
+        f"our PPO >= {common.PPO_VS_PUREJAXRL:g}x PureJaxRL")
+    assert common.GOAL_TEXT["presets_variant_b"] == (
+        "PPO + true bolt, variant B (sapientino-diff, minecraft-diff >= 0.95; "
+        "breakout-ball >= 0.9)")
+    assert common.GOAL_TEXT["pipeline_breakout"] == "`rbil run breakout` <= 10 min"
+    assert common.GOAL_TEXT["bolt_overhead"].endswith("<= 10%")
+    envs = {"breakout-ball": {"steps_per_s_median": 2.0, "steps_per_s_min": 2.0,
+                              "steps_per_s_max": 2.0},
+            "gymnax Breakout-MinAtar": {"steps_per_s_median": 1.0, "steps_per_s_min": 1.0,
+                                        "steps_per_s_max": 1.0}}
+    at = common.ENV_VS_GYMNAX_RATIO
+    assert common.goals_for("env_throughput", {"envs": envs, "ratio": at})[0]["met"] is True
+    below = {"envs": envs, "ratio": at * 0.99}
+    assert common.goals_for("env_throughput", below)[0]["met"] is False
+    assert common.PRESET_SUCCESS["breakout-ball"] == 0.9
+    assert set(common.PRESET_SUCCESS) == {e for g in common.PRESET_GOALS.values() for e in g}
+
+
+def test_dfa_goals_from_speedups_and_from_older_files():
+    sp = {"rpni_vs_aalpy": [1.5, 2.0], "rpni_vs_aalpy_end_to_end": [0.8, 3.0],
+          "sat_vs_dfaid": [], "lstar_vs_aalpy": [1.1]}
+    cases = [{"results": {"dfa-identify": {"status": "not installed"}}}]
+    by = {g["id"]: g for g in common.goals_for("dfa_learning", {"speedups": sp, "cases": cases})}
+    assert [by[g]["met"] for g in common.DFA_MIN_SPEEDUP] == [True, False, None, True]
+    assert by["sat_vs_dfaid"]["figure"] == "not measured (dfa-identify not installed)"
+    # a file from before the speedups key: goals by id, each with its speed-ups
+    old = {"goals": [{"id": gid, "speedups": v} for gid, v in sp.items()], "cases": cases}
+    assert common.goals_for("dfa_learning", old) == list(by.values())
+
+
+def test_timing_summary_and_rates():
+    t = common.timing_summary([3.0, 1.0, 2.0, 4.0])
+    assert t == {"median": 2.5, "min": 1.0, "max": 4.0, "repeats": 4}
+    assert common.rates(8, t) == {"steps_per_s_median": 3.2, "steps_per_s_min": 2.0,
+                                  "steps_per_s_max": 8.0}
+    with pytest.raises(ValueError, match="at least one"):
+        common.timing_summary([])
