@@ -455,7 +455,9 @@ LTLF_SPEEDUP_VS_FLLOAT = 100.0  # and at least this much faster than flloat 0.3.
 # dfa_learning: the least speed-up (their time / ours) over every case, by goal id
 DFA_MIN_SPEEDUP = {"rpni_vs_aalpy": 1.0, "rpni_vs_aalpy_end_to_end": 1.0, "sat_vs_dfaid": 5.0,
                    "lstar_vs_aalpy": 1.0}
-ENV_VS_GYMNAX_RATIO = 2.0  # breakout-ball's env steps/s over gymnax Breakout-MinAtar's
+# env_throughput's goal: ENV_GOAL_OURS's env steps/s over ENV_GOAL_REF's (the row names)
+ENV_GOAL_OURS, ENV_GOAL_REF = "breakout-ball", "gymnax Breakout-MinAtar"
+ENV_VS_GYMNAX_RATIO = 2.0
 PPO_VS_PUREJAXRL = 1.2  # our PPO's env steps/s over PureJaxRL's, at equal return
 # a PPO run's final return counts as "equal" to PureJaxRL's when at least this fraction of it
 EQUAL_RETURN_FRACTION = 0.9
@@ -511,7 +513,7 @@ GOALS: list[tuple[str, str, str]] = [
      f"our SAT learner >= {DFA_MIN_SPEEDUP['sat_vs_dfaid']:g}x faster than dfa-identify"),
     ("lstar_vs_aalpy", "dfa_learning", "our L* faster than AALpy's L* (same open oracle)"),
     ("env_vs_gymnax", "env_throughput",
-     f"breakout-ball >= {ENV_VS_GYMNAX_RATIO:g}x gymnax Breakout-MinAtar env steps/s"),
+     f"{ENV_GOAL_OURS} >= {ENV_VS_GYMNAX_RATIO:g}x {ENV_GOAL_REF} env steps/s"),
     ("ppo_vs_purejaxrl", "ppo_throughput",
      f"our PPO >= {PPO_VS_PUREJAXRL:g}x PureJaxRL env steps/s at equal return "
      "(Breakout-MinAtar)"),
@@ -613,7 +615,7 @@ def _goals_dfa(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _goals_env(r: dict[str, Any]) -> list[dict[str, Any]]:
     envs = r.get("envs", {})
-    ours, ref = envs.get("breakout-ball"), envs.get("gymnax Breakout-MinAtar")
+    ours, ref = envs.get(ENV_GOAL_OURS), envs.get(ENV_GOAL_REF)
     if r.get("ratio") is None or not ours or not ref:
         return [goal("env_vs_gymnax", "not measured (gymnax or breakout-ball missing)", None)]
     lo = ours["steps_per_s_min"] / ref["steps_per_s_max"]

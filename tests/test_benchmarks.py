@@ -497,9 +497,17 @@ def test_stored_ppo_throughput_names_purejaxrl_without_a_path():
 # goal thresholds: defined in benchmarks/common.py only
 # --------------------------------------------------------------------------------------------
 
-# env_throughput.py is another engineer's file for now: its GOAL_RATIO moves to
-# common.ENV_VS_GYMNAX_RATIO when the branches merge
-THRESHOLD_PENDING = {"env_throughput.py": {"GOAL_RATIO"}}
+# env_throughput.py is another engineer's file for now: when the branches merge its GOAL_RATIO,
+# GOAL_ENV and GOAL_REF become common.ENV_VS_GYMNAX_RATIO, ENV_GOAL_OURS and ENV_GOAL_REF
+THRESHOLD_PENDING = {"env_throughput.py": {"GOAL_RATIO", "GOAL_ENV", "GOAL_REF"}}
+
+
+def _threshold_names(src: str) -> set[str]:
+    """Module-level names of ``src`` that look like a goal threshold (``A, B = ...`` too)."""
+    return {n.id for node in ast.parse(src).body if isinstance(node, ast.Assign | ast.AnnAssign)
+            for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+            for n in ast.walk(t)
+            if isinstance(n, ast.Name) and re.search("GOAL|LIMIT|THRESHOLD", n.id)}
 
 
 def test_goal_thresholds_live_only_in_common():
@@ -508,14 +516,16 @@ def test_goal_thresholds_live_only_in_common():
     for path in sorted((ROOT / "benchmarks").glob("*.py")):
         if path.name == "common.py":
             continue
-        names = {t.id for node in ast.parse(path.read_text()).body
-                 if isinstance(node, ast.Assign | ast.AnnAssign)
-                 for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
-                 if isinstance(t, ast.Name) and re.search("GOAL|LIMIT|THRESHOLD", t.id)}
-        names -= THRESHOLD_PENDING.get(path.name, set())
+        names = _threshold_names(path.read_text()) - THRESHOLD_PENDING.get(path.name, set())
         if names:
             found[path.name] = sorted(names)
     assert not found, found
+
+
+def test_threshold_names_sees_every_assignment_form():
+    src = "A_GOAL, (B, C_LIMIT) = 1, (2, 3)\nX_LIMIT: float = 3\nY = 4\ndef f():\n    Z_GOAL = 1\n"
+    assert _threshold_names(src) == {"A_GOAL", "C_LIMIT", "X_LIMIT"}
+    assert "GOALS" in _threshold_names((ROOT / "benchmarks" / "common.py").read_text())
 
 
 def test_goal_texts_follow_the_thresholds():
