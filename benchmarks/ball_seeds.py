@@ -4,17 +4,15 @@ One seed says little on breakout-ball: two runs of the same seed whose configs d
 how the learning rate is computed (the same values up to float rounding) part ways within 20
 updates and ended at 0.80 and 0.17 success. This benchmark trains the ``breakout-ball`` preset
 with the pipeline's bolt on the TRUE DFA (as ``benchmarks/presets.py``) for each seed, in one
-``jax.vmap`` over the seeds per configuration (:func:`rbil_jax.ppo.make_train_seeds`), and
+``jax.vmap`` over the seeds per configuration (``rbil_jax.learners.ppo.make_train_seeds``), and
 judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's figure, and
 greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
 Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
 3M of polishing without the novelty bonus; 16M steps with the novelty bonus at
-``novelty_coef = 1`` and 4M of polishing; the same at ``novelty_coef = 2``, and at 2 as the
-best of 2 learners (``PPOConfig.candidates``: both train the 16M main phase, the one with the
-higher training success over its last quarter is kept and polished); and the preset, the same
-at ``novelty_coef = 4``.
+``novelty_coef = 1`` and 4M of polishing; the same at ``novelty_coef = 2``; and the preset, the
+same at ``novelty_coef = 4``.
 
-    python -m benchmarks.ball_seeds            # 4 seeds x 5 configurations (about 110 min)
+    python -m benchmarks.ball_seeds            # 4 seeds x 4 configurations
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
     python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)
@@ -31,12 +29,10 @@ from benchmarks.common import machine_info, md_table, merge_main
 NAME = "ball_seeds"
 ENV = "breakout-ball"
 CONFIGS = {  # key -> (label, overrides on the preset)
-    "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000, "polish_share": 3 / 13,
-                                       "novelty_coef": 0.0}),
-    "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty_coef": 1.0}),
-    "novelty-2": ("16M + 4M polish, novelty_coef 2", {"novelty_coef": 2.0}),
-    "best-of-2": ("novelty_coef 2, best of 2 learners after the 16M", {
-        "novelty_coef": 2.0, "candidates": 2, "candidate_share": 0.8}),
+    "no-novelty": ("10M + 3M polish", {"total_timesteps": 13_000_000,
+                                       "polish": {"share": 3 / 13}, "novelty": None}),
+    "novelty-1": ("16M + 4M polish, novelty_coef 1", {"novelty": {"coef": 1.0}}),
+    "novelty-2": ("16M + 4M polish, novelty_coef 2", {"novelty": {"coef": 2.0}}),
     "preset": ("16M + 4M polish, novelty_coef 4 (the preset)", {}),
 }
 
@@ -75,28 +71,36 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
                smoke: bool) -> dict:
     import jax
 
-    import rbil_jax.imitation as im
-    from rbil_jax.ppo import make_network, make_train_seeds
+    from rbil_jax.envs.base import make
+    from rbil_jax.learners.networks import make_network
+    from rbil_jax.learners.ppo import actor, make_train_seeds
+    from rbil_jax.pipeline import ImitationConfig, stages
+    from rbil_jax.pipeline.config import ppo_config
+    from rbil_jax.pipeline.rollout import evaluate
 
     n = 64 if smoke else 1000
-    cfg = im.ImitationConfig(game="breakout", quick=smoke, eval_episodes=n)
-    _, dfa = im.true_task(cfg)
-    env, params = im.make_env(ENV, cfg.env_kwargs)
+    cfg = ImitationConfig(game="breakout", quick=smoke, eval_episodes=n)
+    _, dfa = stages.true_task(cfg)
+    env, params = make(ENV, **cfg.env_kwargs)
     if smoke:  # the quick budget (QUICK_PPO), with the polishing share
         overrides = {k: v for k, v in overrides.items() if k != "total_timesteps"}
     elif quick:  # a fifth of the budget (plumbing and timing; not the figure)
-        overrides = {**overrides, "total_timesteps": overrides["total_timesteps"] // 5}
-    pcfg = im.ppo_config(ENV, overrides, smoke)
-    benv = im.bolted(env, dfa, cfg, pcfg.gamma)
+        steps = overrides.get("total_timesteps", ppo_config(ENV, {}, False).total_timesteps)
+        overrides = {**overrides, "total_timesteps": steps // 5}
+    pcfg = ppo_config(ENV, overrides, smoke)
+    benv = stages.bolted(env, dfa, cfg, pcfg.gamma)
     keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
     t0 = time.perf_counter()
     out = jax.block_until_ready(make_train_seeds(pcfg, benv, params)(keys))
     wall = time.perf_counter() - t0
-    network = make_network(pcfg, benv.num_actions, benv)
+    network = make_network(pcfg.network, benv.num_actions, benv)
     rows = []
     for i, s in enumerate(seeds):
         policy = jax.tree.map(lambda x, i=i: x[i], out.params)
-        ev = im.verdict(cfg, benv, params, pcfg, policy, dfa, jax.random.PRNGKey(s + 1))
+        k = jax.random.PRNGKey(s + 1)
+        ev = evaluate(benv, params, actor(network, policy), k, n, dfa)
+        ev["success_rate_greedy"] = evaluate(benv, params, actor(network, policy, True), k, n,
+                                             dfa)["success_rate"]
         final = np.asarray(out.metrics["goal_success"][i][-5:])
         solved = solved_starts(benv, env, params, network, policy)
         rows.append({"seed": s, "success_sampled": ev["success_rate"],
@@ -160,13 +164,10 @@ def markdown(result: dict) -> str:
         "The `breakout-ball` preset with the pipeline's bolt on the TRUE DFA (as in the presets "
         "section), the seeds trained in one `jax.vmap`; each seed judged by the true DFA on "
         f"{result['configs'][0]['episodes']} episodes, sampled (the goal's figure) and greedy. "
-        "Polishing (`PPOConfig.polish_share`): the last updates restart the learning rate at "
-        "`polish_lr`, scale the entropy bonus and uniform term by `polish_reg_scale` and restart "
-        "Adam. Novelty bonus (`PPOConfig.novelty_coef`): `coef / sqrt(n)` per step, `n` the "
-        "run's visits of the new observation's SimHash bucket. Best of 2 "
-        "(`PPOConfig.candidates`): two learners per seed train the main phase, the one with the "
-        "higher training goal success over its last quarter is kept; env steps count both. "
-        "Starts solved: of the 18 starts "
+        "Polishing (`PPOConfig.polish`): the last updates restart the learning rate, scale the "
+        "entropy bonus and uniform term by `Polish.reg_scale` and restart Adam. Novelty bonus "
+        "(`PPOConfig.novelty`): `coef / sqrt(n)` per step, `n` the run's visits of the new "
+        "observation's SimHash bucket. Starts solved: of the 18 starts "
         "(ball x, dx), those the greedy policy completes (one, x=3 dx=+1, is unsolvable: see the "
         "ceiling section); not measured for rows from before this column. Runs differing only "
         "in float rounding diverge on this task, so compare distributions over seeds, not one "

@@ -50,6 +50,9 @@ import jax.numpy as jnp
 
 from benchmarks.common import (
     BOLT_ENV_OVERHEAD_MAX,
+    ENV_GOAL_OURS,
+    ENV_GOAL_REF,
+    ENV_VS_GYMNAX_RATIO,
     machine_info,
     md_table,
     repeat_timing,
@@ -60,8 +63,7 @@ from rbil_jax.envs.base import make, random_policy, registered_envs, rollout
 from rbil_jax.envs.breakout import DEFAULT_TASK, TASKS
 
 NAME = "env_throughput"
-GOAL_ENV, GOAL_REF, GOAL_RATIO = "breakout-ball", "gymnax Breakout-MinAtar", 2.0
-# the pipeline's bolt (rbil_jax.imitation.ImitationConfig defaults) on the env's true task
+# the pipeline's bolt (rbil_jax.pipeline.ImitationConfig defaults) on the env's true task
 BOLT_CONFIG = {"task": DEFAULT_TASK, "goal_reward": 30.0, "shaping": "progress",
                "terminate_on": "accept", "fail_reward": 0.0}
 BOLT_SIZES = {"smoke": (32, 16, 2), "quick": (1024, 64, 7), "full": (4096, 128, 21)}
@@ -147,7 +149,7 @@ class FluentsOnly(BoltWrapper):
 def bolted_goal_env() -> tuple[Any, Any, Any, Any]:
     """``(bare, bolted, fluents_only, params)``: ``breakout-ball`` and the same env behind the
     pipeline's bolt on its true task (:data:`BOLT_CONFIG`), and behind :class:`FluentsOnly`."""
-    env, params = make(GOAL_ENV)
+    env, params = make(ENV_GOAL_OURS)
     c = BOLT_CONFIG
     bolt = RestrainingBolt([(TASKS[c["task"]].dfa(), c["goal_reward"])], shaping=c["shaping"],
                            terminate_on=c["terminate_on"], fail_reward=c["fail_reward"])
@@ -213,7 +215,7 @@ def measure_bolt_overhead(num_envs: int, num_steps: int, rounds: int) -> dict:
     ``obs_dropped``), their ratio of medians and per-round ratios; ``ratio`` is the larger of
     the two readings' ratios (the goal's figure)."""
     env, bolted, fluents_only, params = bolted_goal_env()
-    out: dict[str, Any] = {"env": GOAL_ENV, "bolt": dict(BOLT_CONFIG), "num_envs": num_envs,
+    out: dict[str, Any] = {"env": ENV_GOAL_OURS, "bolt": dict(BOLT_CONFIG), "num_envs": num_envs,
                            "num_steps": num_steps, "rounds": rounds}
     for reading, read_obs in (("obs_read", True), ("obs_dropped", False)):
         runs = {"bare": env, "bolted": bolted}
@@ -233,7 +235,7 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
     num_envs, num_steps, repeats = (
         (32, 16, 2) if smoke else (512, 64, 3) if quick else (4096, 256, 5))
     rows: dict[str, dict] = {}
-    for name in [GOAL_ENV] if smoke else registered_envs():  # smoke: the goal's pair only
+    for name in [ENV_GOAL_OURS] if smoke else registered_envs():  # smoke: the goal's pair only
         env, params = make(name)
         rows[name] = measure(env, params, num_envs, num_steps, repeats)
         rows[name]["step_env_steps_per_s"] = measure_step_env(
@@ -243,17 +245,17 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         import gymnax
 
         env, params = gymnax.make("Breakout-MinAtar")
-        rows[GOAL_REF] = measure(env, params, num_envs, num_steps, repeats)
-        rows[GOAL_REF]["step_env_steps_per_s"] = measure_step_env(
+        rows[ENV_GOAL_REF] = measure(env, params, num_envs, num_steps, repeats)
+        rows[ENV_GOAL_REF]["step_env_steps_per_s"] = measure_step_env(
             env, params, num_envs, num_steps, repeats
         )
     except ImportError:
         pass
     ratio = ratio_step_env = None
-    if GOAL_ENV in rows and GOAL_REF in rows:
-        ratio = rows[GOAL_ENV]["steps_per_s_median"] / rows[GOAL_REF]["steps_per_s_median"]
+    if ENV_GOAL_OURS in rows and ENV_GOAL_REF in rows:
+        ratio = rows[ENV_GOAL_OURS]["steps_per_s_median"] / rows[ENV_GOAL_REF]["steps_per_s_median"]
         ratio_step_env = (
-            rows[GOAL_ENV]["step_env_steps_per_s"] / rows[GOAL_REF]["step_env_steps_per_s"]
+            rows[ENV_GOAL_OURS]["step_env_steps_per_s"] / rows[ENV_GOAL_REF]["step_env_steps_per_s"]
         )
     b_envs, b_steps, b_rounds = BOLT_SIZES["smoke" if smoke else "quick" if quick else "full"]
     if rounds is not None:
@@ -267,10 +269,10 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         "num_envs": num_envs,
         "num_steps": num_steps,
         "envs": rows,
-        "goal": f"{GOAL_ENV} >= {GOAL_RATIO:g}x {GOAL_REF} steps/s",
+        "goal": f"{ENV_GOAL_OURS} >= {ENV_VS_GYMNAX_RATIO:g}x {ENV_GOAL_REF} steps/s",
         "ratio": ratio,
         "ratio_step_env": ratio_step_env,
-        "goal_met": None if ratio is None else bool(ratio >= GOAL_RATIO),
+        "goal_met": None if ratio is None else bool(ratio >= ENV_VS_GYMNAX_RATIO),
         "bolt_overhead": bolt,
         "bolt_goal_met": bool(bolt["ratio"] <= BOLT_ENV_OVERHEAD_MAX),
     }

@@ -5,8 +5,8 @@ What is measured (one process, compile excluded, median and min–max over repea
 - env steps/s of ``breakout-ball`` (bare, and behind its true-task bolt) for ``num_envs`` in
   {64, 256, 1024, 4096, 16384}, with the random-action rollout of
   :mod:`benchmarks.env_throughput` (``measure``; the same code, imported);
-- PPO env steps/s (``rbil_jax.ppo.make_train``) on ``breakout-ball`` behind a restraining bolt
-  for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``, reward 1, shaping on,
+- PPO env steps/s (``rbil_jax.learners.ppo.make_train``) on ``breakout-ball`` behind a
+  restraining bolt for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``, reward 1, shaping on,
   terminate on accept or fail) for the same ``num_envs`` (one seed), and for seeds in
   {1, 4, 16} at 256 envs via ``jax.jit(jax.vmap(make_train(...)))`` over the seed keys (what
   ``make_train_seeds`` does on one device), steps/s counting all seeds. PPO config: 32 steps per
@@ -28,7 +28,6 @@ Run from the repository root::
 
 from __future__ import annotations
 
-import argparse
 import os
 import resource
 import sys
@@ -39,12 +38,15 @@ import jax
 import numpy as np
 
 from benchmarks.common import (
+    bench_parser,
     machine_info,
     machine_label,
     md_table,
+    rates,
     repeat_timing,
+    result_mode,
     result_stem,
-    results_dir,
+    results_file,
     write_result,
 )
 from benchmarks.env_throughput import measure
@@ -171,16 +173,19 @@ def ppo_point(env, params, num_envs: int, seeds: int, updates: int,
               repeats: int) -> dict[str, Any]:
     """Compile and time PPO training of ``seeds`` seeds (``vmap`` when > 1) of ``num_envs``
     envs for ``updates`` updates; steps/s count the env steps of all seeds."""
-    from rbil_jax.ppo import PPOConfig, make_train
+    from rbil_jax.learners.networks import Network
+    from rbil_jax.learners.ppo import PPOConfig, make_train
 
+    flat = dict(PPO)
+    net = Network(flat.pop("hidden_sizes"), flat.pop("activation"))
     cfg = PPOConfig(num_envs=num_envs, total_timesteps=num_envs * PPO["num_steps"] * updates,
-                    **PPO)
+                    network=net, **flat)
     with _Memory() as mem:
         if seeds == 1:
-            fn = jax.jit(make_train(cfg, env, params))
+            fn = jax.jit(make_train(cfg, env, params).train)
             arg = jax.random.PRNGKey(0)
         else:
-            fn = jax.jit(jax.vmap(make_train(cfg, env, params, devices=jax.devices()[:1])))
+            fn = jax.jit(jax.vmap(make_train(cfg, env, params, devices=jax.devices()[:1]).train))
             arg = jax.random.split(jax.random.PRNGKey(0), seeds)
         t0 = time.perf_counter()
         compiled = fn.lower(arg).compile()
@@ -195,9 +200,7 @@ def ppo_point(env, params, num_envs: int, seeds: int, updates: int,
     ret = np.asarray(out["r"].metrics["episode_return"])
     return {
         "num_envs": num_envs, "seeds": seeds, "updates": cfg.num_updates,
-        "env_steps": steps, "compile_s": compile_s, "timing": t,
-        "steps_per_s_median": steps / t["median"], "steps_per_s_min": steps / t["max"],
-        "steps_per_s_max": steps / t["min"],
+        "env_steps": steps, "compile_s": compile_s, "timing": t, **rates(steps, t),
         "final_return_mean": float(np.mean(ret[..., -1])),
         **mem.as_dict(),
     }
@@ -307,7 +310,7 @@ def markdown(result: dict[str, Any], png_name: str) -> str:
     ppo_header = ["num_envs", "seeds", "env steps", "compile s", "steps/s (median)",
                   "min–max", "peak RSS MiB"]
     base = result["ppo_num_envs"][0]
-    mode = "smoke" if result.get("smoke") else "quick" if result["quick"] else "full"
+    mode = result_mode(result)
     scope = {r["rss_scope"] for r in result["env_scaling"] + result["ppo_num_envs"]}
     return "\n".join([
         f"## Scaling with num_envs and seeds ({mode})",
@@ -339,14 +342,11 @@ def markdown(result: dict[str, Any], png_name: str) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="up to 4096 envs, 2 updates")
-    ap.add_argument("--smoke", action="store_true", help="tiny sizes (harness check)")
-    a = ap.parse_args()
+    a = bench_parser(__doc__, NAME, quick_help="up to 4096 envs, 2 updates",
+                     smoke_help="tiny sizes (harness check)").parse_args()
     result = run(a.quick, smoke=a.smoke)
     info = machine_info()
-    png = results_dir(a.smoke) / f"{result_stem(NAME, info)}.png"
-    png.parent.mkdir(parents=True, exist_ok=True)
+    png = results_file(f"{result_stem(NAME, info)}.png", a.smoke)
     plot(result, png, f"{machine_label(info)}; {info['date']}")
     result["plot"] = png.name
     md = markdown(result, png.name)

@@ -17,23 +17,27 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.common import md_table, quick_smoke_main, results_dir
+from benchmarks.common import md_table, quick_smoke_main, results_file
 
 NAME = "shaping"
 MODES = ("none", "potential", "progress")
+#: the fixed budget of each env's runs (the presets' maxima are longer: the pipeline stops
+#: them when success stops rising; this comparison runs every mode for the same steps)
+STEPS = {"sapientino-omni": 1_000_000, "sapientino-diff": 2_000_000}
 
 
 def run_one(env_name: str, mode: str, seeds: int, steps: int | None, smoke: bool) -> dict:
-    import rbil_jax.imitation as im
-    from rbil_jax.ppo import make_train
+    from rbil_jax.envs.base import make
+    from rbil_jax.learners.ppo import make_train
+    from rbil_jax.pipeline import ImitationConfig, stages
+    from rbil_jax.pipeline.config import ppo_config
 
-    cfg = im.ImitationConfig(game="sapientino", shaping=mode, quick=smoke)
-    _, dfa = im.true_task(cfg)
-    env, params = im.make_env(env_name, {})
-    over = {} if steps is None else {"total_timesteps": steps}
-    pcfg = im.ppo_config(env_name, over, smoke)
-    benv = im.bolted(env, dfa, cfg, pcfg.gamma)
-    train = jax.jit(jax.vmap(make_train(pcfg, benv, params)))
+    cfg = ImitationConfig(game="sapientino", shaping=mode, quick=smoke)
+    _, dfa = stages.true_task(cfg)
+    env, params = make(env_name)
+    pcfg = ppo_config(env_name, {"total_timesteps": steps or STEPS[env_name]}, smoke)
+    benv = stages.bolted(env, dfa, cfg, pcfg.gamma)
+    train = jax.jit(jax.vmap(make_train(pcfg, benv, params).train))
     t0 = time.perf_counter()
     res = train(jax.random.split(jax.random.PRNGKey(7), seeds))
     succ = np.asarray(jax.device_get(res.metrics["goal_success"]))
@@ -58,7 +62,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
             print(f"   final success per seed {np.round(rows[-1]['final_success'], 3)}",
                   flush=True)
     out = {"quick": quick, "smoke": smoke, "runs": rows}
-    plot(out, results_dir(smoke) / "shaping.png")
+    plot(out, results_file("shaping.png", smoke))
     return out
 
 
@@ -88,7 +92,6 @@ def plot(result: dict, path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue())
 
 

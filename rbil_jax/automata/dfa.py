@@ -584,7 +584,7 @@ def ignore_failures(dfa: DFA) -> DFA:
     Same states, acceptance and initial state as ``dfa`` (so a bolt's one-hot of it has the
     same size); the sinks stay in the table, unreachable from the initial state unless it is
     itself a sink. Used to collect traces where an agent that made a wrong step still goes
-    on to do the task (:class:`rbil_jax.imitation.ImitationConfig` ``trace_stop="recover"``).
+    on to do the task (:class:`rbil_jax.pipeline.ImitationConfig` ``trace_stop="recover"``).
     """
     a = dfa.numpy()
     t = np.asarray(a.transitions)

@@ -66,23 +66,27 @@ def plot_curves(data: dict, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def write_gif(trained: Any, key: jax.Array, path: Path, episodes: int = 3,
-              fps: int = 8) -> None:
-    """A GIF of ``episodes`` episodes of the trained policy (sampled actions), one after the
-    other, rendered by the env's ``render``.
+def write_gif(trained: Any, key: jax.Array, path: Path, episodes: int = 3) -> None:
+    """A GIF of ``episodes`` episodes of the trained policy (sampled actions)."""
+    episodes_gif(trained.env, trained.params, trained.actor(False), key, path, episodes)
+
+
+def episodes_gif(env: Any, params: Any, act: Any, key: jax.Array, path: Path,
+                 episodes: int = 3, fps: int = 8) -> None:
+    """A GIF of ``episodes`` episodes of the actor ``act`` (the pipeline's one rollout), one
+    after the other, rendered by ``env.render(state, params)``, written atomically.
 
     Raises:
       NotImplementedError: the env does not render.
     """
     import imageio.v2 as imageio
 
-    eps = rollout(trained.env, trained.params, trained.actor(False), key, episodes,
-                  keep_states=True)
+    eps = rollout(env, params, act, key, episodes, keep_states=True)
     frames = []
     for i in range(episodes):
         for t in range(int(eps.lengths[i]) + 1):
             state = jax.tree.map(lambda x, t=t, i=i: x[t, i], eps.states)
-            frames.append(np.asarray(trained.env.render(state, trained.params)))
+            frames.append(np.asarray(env.render(state, params)))
         frames.extend([frames[-1]] * 4)
     buf = io.BytesIO()
     imageio.mimsave(buf, frames, format="GIF", duration=1.0 / fps, loop=0)

@@ -129,10 +129,16 @@ def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
                          f"{list(want)}" + (f" (missing: {missing})" if missing else ""))
 
 
-def _train_bolted(cfg: ImitationConfig, role: str, overrides: dict, dfa: DFA, key,
-                  checkpoint: Path | None, progress: Progress) -> Trained:
+def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
+                 overrides: dict | None = None, checkpoint: Path | None = None,
+                 progress: Progress = None) -> Trained:
+    """PPO on the game's ``role`` env (``"expert"`` or ``"learner"``) behind a bolt on
+    ``dfa``: the env's preset with ``overrides`` (default: the config's ``expert_ppo`` /
+    ``learner_ppo``), trained in checkpointed chunks until the config's budget stops it."""
     from rbil_jax.learners.ppo import make_train
 
+    if overrides is None:
+        overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
     game = get_game(cfg.game)
     env, params = game.make_env(role, cfg.env_kwargs)
     env_name = game.env_name(role)
@@ -149,7 +155,7 @@ def _train_bolted(cfg: ImitationConfig, role: str, overrides: dict, dfa: DFA, ke
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
                  checkpoint: Path | None = None, progress: Progress = None) -> Trained:
     """Stage 1: PPO on the game's variant A with the true task bolt."""
-    return _train_bolted(cfg, "expert", cfg.expert_ppo, true_dfa, key, checkpoint, progress)
+    return train_bolted(cfg, "expert", true_dfa, key, checkpoint=checkpoint, progress=progress)
 
 
 def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
@@ -248,7 +254,7 @@ def train_learner(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
     """
     if cfg.learner == "continuous":
         return _train_continuous(cfg, dfa, progress)
-    return _train_bolted(cfg, "learner", cfg.learner_ppo, dfa, key, checkpoint, progress)
+    return train_bolted(cfg, "learner", dfa, key, checkpoint=checkpoint, progress=progress)
 
 
 def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Trained:
