@@ -6,8 +6,8 @@ What is measured (one process, compile excluded, median and min–max over repea
   {64, 256, 1024, 4096, 16384}, with the random-action rollout of
   :mod:`benchmarks.env_throughput` (``measure``; the same code, imported);
 - PPO env steps/s (``rbil_jax.learners.ppo.make_train``) on ``breakout-ball`` behind a
-  restraining bolt for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``, reward 1, shaping on,
-  terminate on accept or fail) for the same ``num_envs`` (one seed), and for seeds in
+  restraining bolt for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``,
+  reward 1, shaping on, terminate on accept or fail) for the same ``num_envs`` (one seed), and for seeds in
   {1, 4, 16} at 256 envs via ``jax.jit(jax.vmap(make_train(...)))`` over the seed keys (what
   ``make_train_seeds`` does on one device), steps/s counting all seeds. PPO config: 32 steps per
   env per update, 4 epochs, 8 minibatches, relu 64x64, lr 5e-3 -- the number of updates is
