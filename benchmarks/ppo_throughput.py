@@ -9,11 +9,11 @@ per-round ratios are shown too). Final return = mean return of the episodes fini
 last update.
 
 Three runs: (1) ``rbil_jax.learners.ppo`` on the raw gymnax env; (2) the same behind a
-``BoltWrapper`` with a 3-state DFA "two bricks hit" (reward 1, shaping on, never terminates)
-over the user fluent ``hit = state.strike`` (a brick was hit on this step, i.e. env reward > 0); (3) the
-anchor, PureJaxRL's own ``purejaxrl/ppo.py`` ``make_train`` at the same config, run in a
-subprocess with gymnax 1.0's six-value ``step`` adapted by ``gymnax.wrappers.LegacyStepAPIWrapper``
-(applied at runtime around ``gymnax.make``; PureJaxRL's file is not edited or copied).
+``BoltWrapper`` with a 3-state DFA "two bricks hit" (reward 1, shaping on, never terminates) over
+the user fluent ``hit = state.strike`` (a brick was hit on this step, i.e. env reward > 0); (3) the
+anchor, PureJaxRL's own ``purejaxrl/ppo.py`` ``make_train`` at the same config, run in a subprocess
+with gymnax 1.0's six-value ``step`` adapted by ``gymnax.wrappers.LegacyStepAPIWrapper`` (applied
+at runtime around ``gymnax.make``; PureJaxRL's file is not edited or copied).
 
 Goals ``ppo_vs_purejaxrl`` (our env-steps/s over PureJaxRL's at equal final return) and
 ``bolt_overhead``; their thresholds are ``benchmarks.common.PPO_VS_PUREJAXRL``,

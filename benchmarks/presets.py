@@ -1,12 +1,11 @@
 """PPO presets with the TRUE task bolt, every variant of the three games, and the variant-B
 ablation of the two network options (``Network.dfa_heads``, ``PPOConfig.uniform_coef``).
 
-For each env of ``rbil_jax.learners.presets.PRESETS``: PPO with its preset and the pipeline's
-bolt (progress shaping, goal reward 30, terminate on acceptance) on the game's default task,
-then 1000 evaluation episodes judged by the true DFA (the sampled policy, as trained: the goal's figure;
-and greedy). Figures: success, env steps,
-wall time (compile included). The ablation trains ``sapientino-diff`` and ``minecraft-diff``
-with each option off in turn.
+For each env of ``rbil_jax.learners.presets.PRESETS``: PPO with its preset and the pipeline's bolt
+(progress shaping, goal reward 30, terminate on acceptance) on the game's default task, then 1000
+evaluation episodes judged by the true DFA (the sampled policy, as trained: the goal's figure; and
+greedy). Figures: success, env steps, wall time (compile included). The ablation trains
+``sapientino-diff`` and ``minecraft-diff`` with each option off in turn.
 
     python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
     python -m benchmarks.presets --quick    # sapientino-diff and minecraft-diff presets only
@@ -100,8 +99,8 @@ def markdown(result: dict) -> str:
                   "goal", "met"], rows), "",
         "Each preset of `rbil_jax.learners.presets.PRESETS`, one seed, with the pipeline's bolt "
         "on the TRUE DFA (progress shaping, goal reward 30, terminate on acceptance); success "
-        "judged by the true DFA on the episodes counted in the JSON (1000), sampled (the goal's figure) and "
-        "greedy policy. Wall time includes compilation. Measured: "
+        "judged by the true DFA on the episodes counted in the JSON (1000), sampled (the goal's "
+        "figure) and greedy policy. Wall time includes compilation. Measured: "
         + "; ".join(f"{r['env']} {r.get('measured', '?')}" for r in result["presets"]) + ".",
     ]
     if result["ablation"]:

@@ -5,13 +5,13 @@ What is measured (one process, compile excluded, median and min–max over repea
 - env steps/s of ``breakout-ball`` (bare, and behind its true-task bolt) for ``num_envs`` in
   {64, 256, 1024, 4096, 16384}, with the random-action rollout of
   :mod:`benchmarks.env_throughput` (``measure``; the same code, imported);
-- PPO env steps/s (``rbil_jax.learners.ppo.make_train``) on ``breakout-ball`` behind a
-  restraining bolt for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``,
-  reward 1, shaping on, terminate on accept or fail) for the same ``num_envs`` (one seed), and for seeds in
-  {1, 4, 16} at 256 envs via ``jax.jit(jax.vmap(make_train(...)))`` over the seed keys (what
-  ``make_train_seeds`` does on one device), steps/s counting all seeds. PPO config: 32 steps per
-  env per update, 4 epochs, 8 minibatches, relu 64x64, lr 5e-3 -- the number of updates is
-  fixed (``2`` quick, ``4`` full), so the batch grows with ``num_envs``;
+- PPO env steps/s (``rbil_jax.learners.ppo.make_train``) on ``breakout-ball`` behind a restraining
+  bolt for its true task (``rbil_jax.envs.breakout.TASKS["left_to_right"]``, reward 1, shaping on,
+  terminate on accept or fail) for the same ``num_envs`` (one seed), and for seeds in {1, 4, 16} at
+  256 envs via ``jax.jit(jax.vmap(make_train(...)))`` over the seed keys (what ``make_train_seeds``
+  does on one device), steps/s counting all seeds. PPO config: 32 steps per env per update, 4
+  epochs, 8 minibatches, relu 64x64, lr 5e-3 -- the number of updates is fixed (``2`` quick, ``4``
+  full), so the batch grows with ``num_envs``;
 - peak resident memory (RSS) of each measurement: ``VmHWM`` of ``/proc/self/status`` after
   resetting it through ``/proc/self/clear_refs`` (Linux); where that is unavailable, the
   process's peak so far (``resource.getrusage``), marked as such; on an accelerator also the
