@@ -589,7 +589,7 @@ def _init(setup: _Setup, tx: Any) -> Callable[[jax.Array], RunnerState]:
 
 
 def _env_sharding(num_envs: int, devices: Sequence[Any] | None):
-    devices = list(jax.devices() if devices is None else devices)
+    devices = list(jax.local_devices() if devices is None else devices)
     if len(devices) < 2:
         return None
     if num_envs % len(devices):
@@ -662,8 +662,9 @@ def make_train(
       callback: optional host function ``callback(update, metrics)`` called (through
         ``jax.debug.callback``) after every ``log_every``-th update with that update's metrics
         as Python floats; e.g. :func:`print_progress`.
-      devices: devices to shard the env batch over (default: all visible); with two or more,
-        ``num_envs`` must divide by their number.
+      devices: devices to shard the env batch over (default: this process's,
+        ``jax.local_devices()``: under ``jax.distributed`` each process trains on its own);
+        with two or more, ``num_envs`` must divide by their number.
 
     Raises:
       ValueError: not a PPOConfig, a non-discrete action space, ``log_every < 1``.
@@ -709,10 +710,10 @@ def make_train_seeds(
 ) -> Callable[[jax.Array], TrainResult]:
     """``train_seeds(keys uint32[S, 2]) -> TrainResult`` with a leading seed axis: one jitted
     ``vmap`` of a single-device ``train`` over seeds, the seeds sharded over ``devices``
-    (default: all visible; ``S`` must be divisible by their number when there are several).
-    Shard the seeds, not each seed's env batch: a vmapped ``train`` whose env batch is sharded
-    was very slow on XLA:CPU."""
-    devices = list(jax.devices() if devices is None else devices)
+    (default: this process's, ``jax.local_devices()``; ``S`` must be divisible by their number
+    when there are several). Shard the seeds, not each seed's env batch: a vmapped ``train``
+    whose env batch is sharded was very slow on XLA:CPU."""
+    devices = list(jax.local_devices() if devices is None else devices)
     fn = jax.jit(jax.vmap(make_train(config, env, params, devices=devices[:1]).train))
     if len(devices) < 2:
         return fn
