@@ -8,7 +8,7 @@ import platform
 import shutil
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,7 @@ from rbil_jax.io import atomic_write_json, read_json, strict
 from rbil_jax.pipeline import stages
 from rbil_jax.pipeline.config import ImitationConfig
 from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.monitor import JsonlLogger, Monitor, report_figures
 from rbil_jax.pipeline.rollout import Episodes
 
 
@@ -141,10 +142,11 @@ def imitate(
     config: ImitationConfig | dict | None = None,
     out_dir: str | Path | None = None,
     resume: bool = False,
-    progress: Callable[[str], None] | None = None,
+    progress: Any = None,
     traces: TraceSet | None = None,
     learned_dfa: DFA | None = None,
     artifacts: bool = True,
+    loggers: Sequence[Any] = (),
 ) -> Report:
     """Run the whole pipeline for ``game`` and return its :class:`Report`.
 
@@ -153,25 +155,38 @@ def imitate(
       config: an ``ImitationConfig`` or a dict of its fields (``game`` taken from ``game``).
       out_dir: where artifacts go (None: nothing written).
       resume: reuse the stages already written in ``out_dir`` (same config required).
-      progress: a function receiving progress lines (e.g. ``print``).
+      progress: where progress goes: a :class:`~rbil_jax.pipeline.monitor.Monitor` or
+        display (e.g. progress bars), a function receiving lines (e.g. ``print``), or None.
       traces: use these labelled traces instead of collecting them (the expert is skipped).
       learned_dfa: use this DFA as the bolt instead of learning one (skips expert and traces).
       artifacts: also write the DOT/SVG picture, curves.png and learner.gif.
+      loggers: more :class:`~rbil_jax.pipeline.monitor.Logger` s (with ``out_dir``, a
+        :class:`~rbil_jax.pipeline.monitor.JsonlLogger` always writes ``metrics.jsonl``).
 
     Raises:
       ValueError: a bad config, a resume over another config, or traces/DFA over fluents other
         than the task's.
     """
-    from rbil_jax.pipeline.artifacts import summary, write_artifacts
 
     cfg = resolve_config(game, config)
-    say = progress or (lambda s: None)
     run = RunDir(out_dir, cfg, resume)
+    extra = [JsonlLogger(run.path("metrics.jsonl"))] if run.out is not None else []
+    say = Monitor.of(progress, [*loggers, *extra])
+    try:
+        return _imitate(cfg, run, say, traces, learned_dfa, artifacts)
+    finally:
+        say.close()
+
+
+def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
+             learned_dfa: DFA | None, artifacts: bool) -> Report:
+    from rbil_jax.pipeline.artifacts import summary, write_artifacts
+
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), 6)
     clock = _Clock()
     task, true_dfa = stages.true_task(cfg)
-    say(f"[rbil] {cfg.game}: task {task.name!r} ({task.logic}) -> true DFA "
-        f"{true_dfa.n_states} states over {list(true_dfa.fluents)}")
+    say.stage("task", f"{cfg.game}: task {task.name!r} ({task.logic}) -> true DFA "
+              f"{true_dfa.n_states} states over {list(true_dfa.fluents)}")
     run.write_dfa("true_dfa.json", true_dfa)
     data: dict[str, Any] = {
         "game": cfg.game,
@@ -188,6 +203,8 @@ def imitate(
                    **stages.judge_dfa(cfg, learned, true_dfa, traces, keys[3])}
     clock.stop("heldout")
     _say_dfa(say, data["dfa"])
+    say.figures("dfa", {k: v for k, v in data["dfa"].items()
+                        if isinstance(v, bool | int | float | str) or v is None})
     learner = _learner(cfg, run, learned.dfa, true_dfa, keys, data, clock, say)
     clock.timings["total"] = float(sum(clock.timings.values()))
     data["timings_s"] = clock.timings
@@ -198,7 +215,8 @@ def imitate(
         run.write_json("report.json", data)
         if artifacts:
             write_artifacts(report, keys[5])
-    say(summary(report))
+    say.figures("report", report_figures(data))
+    say.note("\n" + summary(report))
     return report
 
 
@@ -219,25 +237,28 @@ def _expert_and_traces(cfg, run: RunDir, keys, true_dfa: DFA, traces: TraceSet |
         saved = read_json(run.path("expert.json"))
         data["expert"], data["traces"] = saved["expert"], saved["traces"]
         clock.timings.update(saved["timings_s"])
-        say("[rbil] expert and traces: resumed from disk")
+        say.note("expert and traces: resumed from disk")
         loaded = TraceSet.load(str(run.path("traces.json")))
         return None, stages.Traces(loaded, data["traces"], None)
     clock.start()
-    say(f"[rbil] stage 1/5: expert PPO on {get_game(cfg.game).env_name('expert')} with the "
-        "true bolt")
+    say.stage("expert", f"stage 1/5: expert PPO on {get_game(cfg.game).env_name('expert')} "
+              "with the true bolt", _max_steps(cfg, "expert"))
     expert = stages.train_expert(cfg, true_dfa, keys[0], run.checkpoint("expert"), say)
     ev = stages.verdict(cfg, expert, true_dfa, keys[1])
     clock.stop("expert")
     data["expert"] = trained_entry(expert, ev)
-    say(f"[rbil]   expert success (true DFA): {ev['success_rate']:.3f}")
+    say.note(f"expert success (true DFA): {ev['success_rate']:.3f} after "
+             f"{expert.env_steps:,} env steps (stopped: {expert.stop_reason})")
+    say.figures("expert", _scalars(data["expert"]))
     clock.start()
-    say(f"[rbil] stage 2/5: {cfg.n_episodes} expert episodes (epsilon {cfg.epsilon}, "
-        f"random share {cfg.random_share}) -> labelled traces")
+    say.stage("traces", f"stage 2/5: {cfg.n_episodes} expert episodes (epsilon {cfg.epsilon}, "
+              f"random share {cfg.random_share}) -> labelled traces")
     collected = stages.collect_traces(cfg, expert, true_dfa, keys[2])
     clock.stop("traces")
     data["traces"] = collected.stats
-    say(f"[rbil]   traces: {collected.stats['n_positive']} positive, "
-        f"{collected.stats['n_negative']} negative")
+    say.note(f"traces: {collected.stats['n_positive']} positive, "
+             f"{collected.stats['n_negative']} negative")
+    say.figures("traces", _scalars(collected.stats))
     if run.out is not None:
         collected.traces.save(str(run.path("traces.json")))
         run.write_json("expert.json", {
@@ -258,11 +279,11 @@ def _learned_dfa(cfg, run: RunDir, traces: TraceSet | None, given: DFA | None, t
     if run.resumable("learned_dfa.json", "dfa_info.json"):
         info = read_json(run.path("dfa_info.json"))
         clock.timings["dfa"] = info.pop("_time_s")
-        say("[rbil] learned DFA: resumed from disk")
+        say.note("learned DFA: resumed from disk")
         return stages.Learned(DFA.from_json(str(run.path("learned_dfa.json"))), info)
     clock.start()
-    say(f"[rbil] stage 3/5: learning the DFA ({cfg.algorithm}"
-        f"{', oracle ' + cfg.oracle if cfg.algorithm == 'lstar' else ''})")
+    say.stage("dfa", f"stage 3/5: learning the DFA ({cfg.algorithm}"
+              f"{', oracle ' + cfg.oracle if cfg.algorithm == 'lstar' else ''})")
     learned = stages.learn(cfg, traces)
     clock.stop("dfa")
     run.write_dfa("learned_dfa.json", learned.dfa)
@@ -270,10 +291,25 @@ def _learned_dfa(cfg, run: RunDir, traces: TraceSet | None, given: DFA | None, t
     return learned
 
 
-def _say_dfa(say, d: dict) -> None:
-    say(f"[rbil]   learned DFA: {d['n_states']} states, equivalent to the true DFA: "
-        f"{d['equivalent']} (up to the first acceptance, on the game's symbols: "
-        f"{d['equivalent_until_accept']}), held-out accuracy {d['heldout_accuracy']:.3f}")
+def _say_dfa(say: Monitor, d: dict) -> None:
+    say.note(f"learned DFA: {d['n_states']} states, equivalent to the true DFA: "
+             f"{d['equivalent']} (up to the first acceptance, on the game's symbols: "
+             f"{d['equivalent_until_accept']}), held-out accuracy {d['heldout_accuracy']:.3f}")
+
+
+def _scalars(d: dict) -> dict[str, Any]:
+    """The scalar entries of a report entry, nested ones by dotted key (no curves)."""
+    return report_figures({k: v for k, v in d.items() if k != "curve"})
+
+
+def _max_steps(cfg: ImitationConfig, role: str) -> int | None:
+    """The env steps the ``role``'s training takes at most (the bar's length)."""
+    from rbil_jax.pipeline.config import ppo_config
+
+    if role == "learner" and cfg.learner == "continuous":
+        return None
+    overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
+    return ppo_config(get_game(cfg.game).env_name(role), overrides, cfg.quick).env_steps
 
 
 def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock: _Clock,
@@ -282,11 +318,13 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
     clock.start()
     where = "sapientino-continuous (brax PPO)" if cfg.learner == "continuous" else (
         get_game(cfg.game).env_name("learner"))
-    say(f"[rbil] stage 4/5: learner on {where} with the learned bolt")
+    say.stage("learner", f"stage 4/5: learner on {where} with the learned bolt",
+              _max_steps(cfg, "learner"))
     learner = stages.train_learner(cfg, dfa, keys[4], run.checkpoint("learner"), say)
     clock.stop("learner")
     clock.start()
-    say(f"[rbil] stage 5/5: {cfg.eval_episodes} learner episodes judged by the true DFA")
+    say.stage("verdict", f"stage 5/5: {cfg.eval_episodes} learner episodes judged by the "
+              "true DFA")
     ev = stages.verdict(cfg, learner, true_dfa, keys[5], dfa)
     entry = {**trained_entry(learner, ev), "judged_by": "true DFA",
              "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
@@ -295,6 +333,7 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
         entry["greedy_episode"] = stages.greedy_episode(learner, keys[5])
     clock.stop("verdict")
     data["learner"] = entry
+    say.figures("learner", _scalars(entry))
     return learner
 
 

@@ -30,9 +30,11 @@ from rbil_jax.envs.base import Task
 from rbil_jax.pipeline import rollout as ro
 from rbil_jax.pipeline.config import ImitationConfig, ppo_config
 from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.monitor import Monitor
 from rbil_jax.pipeline.training import train_chunked
 
-Progress = Callable[[str], None] | None
+#: a :class:`~rbil_jax.pipeline.monitor.Monitor`, a function of lines (e.g. ``print``) or None
+Progress = Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +148,8 @@ def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
     benv = bolted(env, dfa, cfg, pcfg.gamma)
     trainer = make_train(pcfg, benv, params)
     policy, metrics, reason = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
-                                            cfg.chunk_updates, progress, role, cfg.budget)
+                                            cfg.chunk_updates, Monitor.of(progress), role,
+                                            cfg.budget)
     return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
                    lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
                    pcfg.env_steps, reason)
@@ -262,12 +265,11 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
     overrides its entries)."""
     from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, train_continuous
 
-    say = progress or (lambda s: None)
+    monitor = Monitor.of(progress)
 
     def show(step: int, m: dict) -> None:
-        say(f"  continuous learner  steps {step:,}  accepted "
-            f"{m.get('eval/episode_bolt_accepted', float('nan')):.3f}  return "
-            f"{m.get('eval/episode_reward', float('nan')):.3f}")
+        monitor.advance(step, success=m.get("eval/episode_bolt_accepted", float("nan")),
+                        ret=m.get("eval/episode_reward", float("nan")))
 
     res = train_continuous(dfa, "smoke" if cfg.quick else "rgb", seed=cfg.seed, progress=show,
                            **cfg.learner_ppo)
@@ -278,6 +280,7 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
         "goal_success": np.asarray([m.get("eval/episode_bolt_accepted", np.nan) for _, m in hist]),
         "episode_return": np.asarray([m.get("eval/episode_reward", np.nan) for _, m in hist]),
     }
+    monitor.metrics("learner", metrics)
     return Trained("sapientino-continuous", env, res.eval_env, env.default_params, "brax_ppo",
                    res.config, res.params, metrics,
                    lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps),

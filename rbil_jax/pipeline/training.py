@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +81,7 @@ def train_chunked(
     key: jax.Array,
     checkpoint: Path | None = None,
     chunk_updates: int = 20,
-    progress: Callable[[str], None] | None = None,
+    monitor: Any = None,
     label: str = "",
     budget: Budget | None = None,
 ) -> tuple[Any, dict[str, np.ndarray], str]:
@@ -90,7 +89,9 @@ def train_chunked(
     ``policy``: :class:`rbil_jax.learners.ppo.Trainer`'s fields) in chunks of
     ``chunk_updates``, checkpointing the runner and the metrics so far after each chunk (one
     msgpack file, written atomically) and resuming from ``checkpoint`` when it exists. With a
-    ``budget``, stop after the first chunk its rule says to (:meth:`Budget.stop`).
+    ``budget``, stop after the first chunk its rule says to (:meth:`Budget.stop`). After each
+    chunk the :class:`~rbil_jax.pipeline.monitor.Monitor` ``monitor`` gets the chunk's
+    per-update metrics (as stage ``label``) and the progress so far.
 
     Returns:
       ``(policy params, metrics, reason)``: numpy metrics, one row per update run (without a
@@ -127,15 +128,13 @@ def train_chunked(
         done += n
         if checkpoint is not None:
             save_run(checkpoint, runner, concat(metrics))
-        if progress is not None:
-            progress(_line(label, done, n_total, m, time.perf_counter() - t0))
+        if monitor is not None:
+            monitor.metrics(label, m)
+            steps = int(m["env_steps"][-1])
+            monitor.advance(steps, success=float(m["goal_success"][-1]),
+                            ret=float(m["episode_return"][-1]),
+                            steps_per_s=float(steps / max(time.perf_counter() - t0, 1e-9)))
     return trainer.policy(runner), concat(metrics), reason()
-
-
-def _line(label: str, done: int, total: int, m: dict[str, np.ndarray], seconds: float) -> str:
-    return (f"  {label} update {done}/{total}  steps {int(m['env_steps'][-1]):,}  "
-            f"success {float(m['goal_success'][-1]):.3f}  "
-            f"return {float(m['episode_return'][-1]):.3f}  [{seconds:.0f} s]")
 
 
 def concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
