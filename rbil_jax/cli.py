@@ -128,8 +128,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             check_resume(out, cfg, args.resume)
     except ValueError as e:
         raise UsageError(str(e)) from e
-    imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
-            learned_dfa=dfa)
+    try:
+        imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
+                learned_dfa=dfa)
+    except OSError as e:  # a full disk, a folder that refuses writes: earlier files are intact
+        raise UsageError(f"cannot write the run to {out}: {e.strerror or e} "
+                         f"({e.filename or 'a file'}); the files written so far are intact, "
+                         "rerun with --resume once writes work") from e
     print(f"wrote {out}/report.json")
     return 0
 

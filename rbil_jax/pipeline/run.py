@@ -58,6 +58,8 @@ class RunDir:
             return
         self.out.mkdir(parents=True, exist_ok=True)
         check_resume(self.out, cfg, resume)
+        for tmp in self.out.rglob(".*.tmp"):  # an atomic write a killed run left half done
+            tmp.unlink(missing_ok=True)
         if not resume:  # a fresh run never picks up a stale checkpoint
             shutil.rmtree(self.out / "checkpoints", ignore_errors=True)
         atomic_write_json(self.out / "config.json", {"config": cfg.to_dict(),
