@@ -87,6 +87,22 @@ def test_step_run_jit_vmap(use_jit):
     assert not bool(f(d, jnp.int32(1)))
 
 
+@settings(max_examples=40, deadline=None)
+@given(random_dfas(k=2), st.lists(st.lists(st.integers(0, 3), max_size=6), max_size=8))
+def test_pad_symbols_and_padded_walk_match_a_plain_loop(d, traces):
+    syms, lengths = D.pad_symbols(traces)
+    chex.assert_type([syms, lengths], [np.int32, np.int32])
+    chex.assert_shape(syms, (len(traces), max(map(len, traces), default=0)))
+    for row, n, tr in zip(syms, lengths, traces, strict=True):
+        assert list(row[:n]) == tr and not row[n:].any()
+    expect = [d.run_host(tr) for tr in traces]
+    np.testing.assert_array_equal(D.final_states(d, traces), np.asarray(expect, np.int32))
+    np.testing.assert_array_equal(
+        D.accepts_padded(d, syms, lengths), [d.accepts(tr) for tr in traces]
+    )
+    np.testing.assert_array_equal(D.walk_padded(d.transitions, syms, lengths), expect)
+
+
 def test_create_validation():
     t = np.zeros((2, 4), np.int32)
     with pytest.raises(ValueError, match="columns"):

@@ -13,6 +13,7 @@ names or an ``int`` symbol.
 from __future__ import annotations
 
 import collections
+import itertools
 import json
 from collections.abc import Iterable, Sequence
 from typing import Any
@@ -320,29 +321,59 @@ class DFA:
 
 
 def pad_symbols(traces: Sequence[Sequence[int]]) -> tuple[np.ndarray, np.ndarray]:
-    """``(int32[N, T], int32[N])``: symbol traces padded with 0 to the longest, and lengths."""
+    """``(int32[N, T], int32[N])``: symbol traces padded with 0 to the longest, and their
+    lengths, without a Python loop over the traces' symbols. The one padder: every batched
+    walk over traces (here, in L*'s dataset oracle and in the learners) pads with it."""
     n = len(traces)
-    lengths = np.fromiter((len(t) for t in traces), dtype=np.int32, count=n)
+    lengths = np.fromiter(map(len, traces), dtype=np.int32, count=n)
     width = int(lengths.max()) if n else 0
     out = np.zeros((n, width), dtype=np.int32)
-    for i, t in enumerate(traces):
-        out[i, : len(t)] = t
+    total = int(lengths.sum(dtype=np.int64))
+    if total:
+        flat = np.fromiter(itertools.chain.from_iterable(traces), dtype=np.int32, count=total)
+        rows = np.repeat(np.arange(n), lengths)
+        starts = np.cumsum(lengths, dtype=np.int64) - lengths
+        cols = np.arange(total) - np.repeat(starts, lengths)
+        out[rows, cols] = flat
     return out, lengths
 
 
-def final_states(dfa: DFA, traces: Sequence[Sequence[int]]) -> np.ndarray:
-    """``int32[N]``: final states of many symbol traces, a vectorised table walk (host)."""
-    table = np.asarray(dfa.transitions)
-    syms, lengths = pad_symbols(traces)
-    q = np.full(len(traces), int(np.asarray(dfa.initial)), dtype=np.int32)
-    for t in range(syms.shape[1]):
+def walk_padded(
+    table: np.ndarray, syms: np.ndarray, lengths: np.ndarray, initial: int = 0
+) -> np.ndarray:
+    """``int32[N]``: final states of padded traces on a transition table (host numpy).
+
+    The one padded walk: one vectorised gather per time step, entries of ``syms`` past each
+    trace's length are ignored.
+
+    Args:
+      table: ``int[Q, M]`` transition table (complete on the symbols that occur).
+      syms: ``int[N, T]`` padded symbols (e.g. from :func:`pad_symbols`).
+      lengths: ``int[N]`` trace lengths, at most ``T``.
+      initial: the initial state.
+    """
+    table = np.asarray(table)
+    q = np.full(np.shape(syms)[0], int(initial), dtype=np.int32)
+    for t in range(np.shape(syms)[1]):
         q = np.where(t < lengths, table[q, syms[:, t]], q)
     return q
 
 
+def final_states(dfa: DFA, traces: Sequence[Sequence[int]]) -> np.ndarray:
+    """``int32[N]``: final states of many symbol traces, a vectorised table walk (host)."""
+    syms, lengths = pad_symbols(traces)
+    return walk_padded(dfa.transitions, syms, lengths, int(np.asarray(dfa.initial)))
+
+
+def accepts_padded(dfa: DFA, syms: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``bool[N]``: acceptance of padded symbol traces (``int[N, T]``, ``int[N]``), host."""
+    q = walk_padded(dfa.transitions, syms, lengths, int(np.asarray(dfa.initial)))
+    return np.asarray(dfa.accepting)[q]
+
+
 def accepts_symbols(dfa: DFA, traces: Sequence[Sequence[int]]) -> np.ndarray:
     """``bool[N]``: acceptance of many symbol traces (host, vectorised)."""
-    return np.asarray(dfa.accepting)[final_states(dfa, traces)]
+    return accepts_padded(dfa, *pad_symbols(traces))
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,7 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, accepts_symbols, encode_trace, equivalent, minimize
+from rbil_jax.automata.dfa import (
+    DFA,
+    accepts_padded,
+    accepts_symbols,
+    encode_trace,
+    equivalent,
+    minimize,
+    pad_symbols,
+)
 from rbil_jax.automata.lstar import (
     CachedMembership,
     DatasetEquivalence,
@@ -32,7 +40,6 @@ from rbil_jax.automata.passive import (
     build_apta,
     build_apta_padded,
     edsm,
-    pad_words,
     rpni,
     sat_identify,
 )
@@ -106,16 +113,6 @@ def _expand(
     return minimize(DFA.create(out, np.append(acc, False), 0, fluents))
 
 
-def _accepts_padded(dfa: DFA, syms: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """``bool[N]``: acceptance of padded symbol words (``int[N, L]``, ``int[N]``), a vectorised
-    table walk over the columns."""
-    table = np.asarray(dfa.transitions)
-    q = np.full(lengths.size, int(np.asarray(dfa.initial)), dtype=np.int64)
-    for t in range(syms.shape[1]):
-        q = np.where(t < lengths, table[q, syms[:, t]], q)
-    return np.asarray(dfa.accepting)[q]
-
-
 def learn_dfa(
     traces: TraceSet,
     algorithm: str = "rpni",
@@ -179,7 +176,7 @@ def learn_dfa(
     # every trace once per occurrence (duplicates are harmless), padded: the passive learners
     # and the final consistency check work on this matrix
     all_words = traces.positive + traces.negative
-    syms, lengths = pad_words(all_words)
+    syms, lengths = pad_symbols(all_words)
     all_labels = np.zeros(len(all_words), dtype=bool)
     all_labels[: len(traces.positive)] = True
     if teacher is not None:
@@ -209,7 +206,7 @@ def learn_dfa(
         info.update(extra)
     info["raw_states"] = int(table.shape[0])
     dfa = _expand(table, acc, alphabet, fl, unseen, traces.drop_empty)
-    if not np.array_equal(_accepts_padded(dfa, syms, lengths), all_labels):
+    if not np.array_equal(accepts_padded(dfa, syms, lengths), all_labels):
         raise RuntimeError(f"{algorithm} returned a DFA inconsistent with the traces (a bug)")
     info["time_s"] = time.perf_counter() - t0
     info["states"] = dfa.n_states

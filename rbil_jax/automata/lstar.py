@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from rbil_jax.automata.dfa import pad_symbols, walk_padded
+
 Word = tuple[int, ...]
 Membership = Callable[[Word], bool]
 Equivalence = Callable[[np.ndarray, np.ndarray], "Word | None"]
@@ -224,15 +226,6 @@ def _rivest_schapire(
 # --------------------------------------------------------------------------------------------
 
 
-def walk(table: np.ndarray, syms: np.ndarray, lengths: np.ndarray, initial: int = 0) -> np.ndarray:
-    """``int32[N]`` final states of padded traces ``syms`` (``int[N, T]``, lengths ``int[N]``)
-    on a table ``int[n, m]``: one vectorised gather per time step (host numpy)."""
-    q = np.full(syms.shape[0], initial, dtype=np.int32)
-    for t in range(syms.shape[1]):
-        q = np.where(t < lengths, table[q, syms[:, t]], q)
-    return q
-
-
 class DatasetEquivalence:
     """Equivalence from labelled words: the shortest, then lexicographically smallest, word
     the hypothesis misclassifies, or None. One batched table walk per query.
@@ -245,17 +238,13 @@ class DatasetEquivalence:
         order = sorted(range(len(words)), key=lambda i: (len(words[i]), tuple(words[i])))
         self.words = [tuple(words[i]) for i in order]
         self.labels = np.asarray(labels, dtype=bool)[order] if order else np.zeros(0, bool)
-        n = len(self.words)
-        self.lengths = np.array([len(w) for w in self.words], dtype=np.int32)
-        width = int(self.lengths.max()) if n else 0
-        self.syms = np.zeros((n, width), dtype=np.int32)
-        for i, w in enumerate(self.words):
-            self.syms[i, : len(w)] = w
+        self.syms, self.lengths = pad_symbols(self.words)
         self.queries = 0
 
     def misclassified(self, table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
         """``bool[N]`` (in sorted word order): which words the hypothesis gets wrong."""
-        return np.asarray(accepting)[walk(table, self.syms, self.lengths)] != self.labels
+        q = walk_padded(table, self.syms, self.lengths)
+        return np.asarray(accepting)[q] != self.labels
 
     def __call__(self, table: np.ndarray, accepting: np.ndarray) -> Word | None:
         self.queries += 1

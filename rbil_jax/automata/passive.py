@@ -21,13 +21,14 @@ red state, in place, with an undo log; a failed or trial merge is undone, never 
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from rbil_jax.automata.dfa import pad_symbols
 
 Word = tuple[int, ...]
 
@@ -61,23 +62,6 @@ class APTA:
         return int(self.delta.shape[1])
 
 
-def pad_words(words: Sequence[Sequence[int]]) -> tuple[np.ndarray, np.ndarray]:
-    """``(int64[N, L], int64[N])``: words padded with 0 to the longest, and their lengths,
-    without a Python loop over the words' symbols."""
-    n = len(words)
-    lengths = np.fromiter(map(len, words), dtype=np.int64, count=n)
-    width = int(lengths.max()) if n else 0
-    out = np.zeros((n, width), dtype=np.int64)
-    total = int(lengths.sum())
-    if total:
-        flat = np.fromiter(itertools.chain.from_iterable(words), dtype=np.int64, count=total)
-        rows = np.repeat(np.arange(n), lengths)
-        starts = np.cumsum(lengths) - lengths
-        cols = np.arange(total) - np.repeat(starts, lengths)
-        out[rows, cols] = flat
-    return out, lengths
-
-
 def build_apta(words: Sequence[Word], labels: Sequence[bool], n_symbols: int) -> APTA:
     """The APTA of labelled words over ``[0, n_symbols)``, nodes in shortlex order (BFS,
     symbols ascending). Duplicate words (with the same label) are allowed; the input order
@@ -86,7 +70,7 @@ def build_apta(words: Sequence[Word], labels: Sequence[bool], n_symbols: int) ->
     Raises:
       ValueError: a word labelled both ways, or a symbol out of range.
     """
-    syms, lengths = pad_words(words)
+    syms, lengths = pad_symbols(words)
     return build_apta_padded(syms, lengths, np.asarray(labels, dtype=bool), n_symbols)
 
 
