@@ -206,3 +206,130 @@ def test_sample_traces_balanced():
     assert len(ts.positive) == 20 and len(ts.negative) == 20
     with pytest.raises(ValueError, match="symbols must be"):
         sample_traces(d, 10, 3, symbols=[9])
+
+
+# ------------------------------------------------------------------ conflicts kept, counted
+def test_conflicts_kept_and_counted():
+    ts = TraceSet(FL, [[1], [1], [1, 2], [4]], [[1], [2], [4], [4], [4]], conflicts="keep")
+    assert ts.conflicts == "keep"
+    assert ts.counts() == {(1,): (2, 1), (1, 2): (1, 0), (4,): (1, 3), (2,): (0, 1)}
+    assert ts.conflicting() == [(1,), (4,)]
+    words, counts = ts.words_and_counts()
+    assert words == [(1,), (2,), (4,), (1, 2)]
+    np.testing.assert_array_equal(counts, [[2, 1], [0, 1], [1, 3], [1, 0]])
+    assert counts.dtype == np.int64
+    s = ts.summary()
+    assert (s["n_positive"], s["n_negative"]) == (4, 5)
+    assert (s["conflicts"], s["n_conflicting"], s["n_minority"]) == ("keep", 2, 2)
+    with pytest.raises(ValueError, match=r"\[\['red'\]\] is labelled positive 2 and negative 1"):
+        ts.labels()
+    with pytest.raises(ValueError, match="noise-tolerant learner"):
+        ts.words_and_labels()
+    # a refusing set is unchanged: no conflict keys in its summary
+    plain = TraceSet(FL, [[1]], [[2]])
+    assert "conflicts" not in plain.summary() and plain.conflicting() == []
+    assert plain.counts() == {(1,): (1, 0), (2,): (0, 1)}
+    assert plain != TraceSet(FL, [[1]], [[2]], conflicts="keep")
+    with pytest.raises(ValueError, match=r"conflicts='keep'\) keeps both"):
+        TraceSet(FL, [[1]], [[1]])
+
+
+@pytest.mark.parametrize("bad", ["drop", None, 1, ["keep"]])
+def test_bad_conflicts_value_raises(bad):
+    with pytest.raises(ValueError, match=r"unknown conflicts .*valid: \['keep', 'refuse'\]"):
+        TraceSet(FL, [], [], conflicts=bad)
+
+
+def test_conflicts_json_roundtrip_and_old_files(tmp_path):
+    ts = TraceSet(FL, [[1], [1, 2]], [[1], []], conflicts="keep", drop_empty=True)
+    path = tmp_path / "noisy.json"
+    ts.save(str(path))
+    assert json.loads(path.read_text())["conflicts"] == "keep"
+    back = TraceSet.load(str(path))
+    assert back == ts and back.counts() == ts.counts()
+    # files written before the key existed (and refusing sets now) have no "conflicts" key
+    old = {"format": "rbil_jax.traces/1", "fluents": list(FL), "drop_empty": False,
+           "positive": [[["red"]]], "negative": [[]]}
+    assert "conflicts" not in TraceSet.from_dict(old).to_dict()
+    assert TraceSet.from_dict(old) == TraceSet(FL, [[1]], [[]])
+    with pytest.raises(ValueError, match="both positive and negative"):
+        TraceSet.from_dict({**old, "negative": [[["red"]]]})
+    with pytest.raises(ValueError, match="'conflicts' must be one of"):
+        TraceSet.from_dict({**old, "conflicts": "ignore"})
+
+
+def test_split_keeps_conflicts_and_duplicates_together():
+    ts = TraceSet(FL, [[1]] * 3 + [[2], [4], [1, 2]], [[1], [2, 2], [4]], conflicts="keep")
+    train, test = ts.split(0.5, seed=0)
+    assert train.conflicts == test.conflicts == "keep"
+    assert not set(train.counts()) & set(test.counts())
+    merged = {**train.counts(), **test.counts()}
+    assert merged == ts.counts()
+
+
+# ------------------------------------------------------------------ noise helpers
+def test_flip_labels_flips_about_p_and_is_deterministic():
+    from rbil_jax.automata.traces import flip_labels
+
+    ts = sample_traces(seq_dfa(), 2000, 5, seed=0, symbols=[1, 2, 4])
+    noisy = flip_labels(ts, 0.1, seed=3)
+    assert noisy.conflicts == "keep" and len(noisy) == len(ts)
+    assert noisy == flip_labels(ts, 0.1, seed=3) and noisy != flip_labels(ts, 0.1, seed=4)
+    d = seq_dfa()
+    wrong = sum(d.accepts(w) for w in noisy.negative) + sum(
+        not d.accepts(w) for w in noisy.positive)
+    assert 150 < wrong < 250  # Binomial(2000, 0.1): mean 200, sd 13.4
+    assert flip_labels(ts, 0.0) == TraceSet(FL, ts.positive, ts.negative, conflicts="keep")
+    everything = flip_labels(ts, 1.0)
+    assert sorted(everything.positive) == sorted(ts.negative)
+    for bad in (-0.1, 1.5, "0.1", True):
+        with pytest.raises(ValueError, match="probability in"):
+            flip_labels(ts, bad)
+
+
+def test_flip_fluents_and_observed_episodes():
+    from rbil_jax.automata.traces import flip_fluents
+
+    rng = np.random.default_rng(0)
+    arr = rng.random((400, 6, 3)) < 0.3
+    lengths = rng.integers(0, 7, 400)
+    noisy = flip_fluents(arr, 0.2, seed=1, lengths=lengths)
+    assert noisy.shape == arr.shape and noisy.dtype == bool
+    inside = np.arange(6)[None, :] < lengths[:, None]
+    assert not (noisy != arr)[~inside].any()
+    rate = (noisy != arr)[inside].mean()
+    assert 0.18 < rate < 0.22
+    np.testing.assert_array_equal(noisy, flip_fluents(arr, 0.2, seed=1, lengths=lengths))
+    d = seq_dfa()
+    ts = TraceSet.from_episodes(arr, d, FL, prefixes=True, lengths=lengths, observed=noisy,
+                                conflicts="keep")
+    true = TraceSet.from_episodes(arr, d, FL, prefixes=True, lengths=lengths)
+    seen = TraceSet.from_episodes(noisy, d, FL, prefixes=True, lengths=lengths,
+                                  conflicts="keep")
+    # labels from the true episodes, words from the observed ones
+    assert len(ts.positive) == len(true.positive) and len(ts.negative) == len(true.negative)
+    assert sorted(map(len, ts.positive)) == sorted(map(len, true.positive))
+    assert set(ts.positive + ts.negative) == set(seen.positive + seen.negative)
+    with pytest.raises(ValueError, match="same number and lengths"):
+        TraceSet.from_episodes([[1, 2]], d, FL, observed=[[1]])
+    with pytest.raises(ValueError, match="probability"):
+        flip_fluents(arr, 2.0)
+    with pytest.raises(ValueError, match=r"bool\[N, T, k\]"):
+        flip_fluents(arr[0], 0.1)
+
+
+def test_random_walks_have_the_positives_lengths():
+    from rbil_jax.automata.traces import random_walks
+
+    ts = TraceSet(FL, [[1, 2, 4], [1, 2, 4, 0], [1, 2, 4]], [[2]])
+    walks = random_walks(ts, 500, seed=0)
+    assert len(walks) == 500 and walks == random_walks(ts, 500, seed=0)
+    assert {len(w) for w in walks} == {3, 4}
+    assert {s for w in walks for s in w} == set(ts.alphabet())
+    assert sum(len(w) == 3 for w in walks) > 250  # two of the three positives have length 3
+    assert {s for w in random_walks(ts, 50, symbols=[1]) for s in w} == {1}
+    with pytest.raises(ValueError, match="non-negative int"):
+        random_walks(ts, -1)
+    with pytest.raises(ValueError, match="symbols must be in"):
+        random_walks(ts, 5, symbols=[8])
+    assert random_walks(TraceSet(FL, [[]], []), 3) == [(), (), ()]

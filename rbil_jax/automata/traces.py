@@ -8,10 +8,17 @@ sets the learners use).
 
 With ``drop_empty=True`` steps whose valuation is empty (symbol 0, "nothing happened") are
 removed, as the paper's original code did; a DFA learned from such data self-loops on symbol 0.
+
+A trace labelled both ways is refused by default (``conflicts="refuse"``); with
+``conflicts="keep"`` both labels are kept, counted (:meth:`TraceSet.counts`: a word seen ``k``
+times positive and ``j`` times negative), for the noise-tolerant learners. :func:`flip_labels`
+and :func:`flip_fluents` add label and sensor noise for experiments; :func:`random_walks` draws
+random words of the positives' lengths (the stand-in negatives of learning from few negatives).
 """
 
 from __future__ import annotations
 
+import collections
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -22,6 +29,7 @@ from rbil_jax.automata.dfa import DFA, accepts_symbols, encode_trace, valuation
 Word = tuple[int, ...]
 
 FORMAT = "rbil_jax.traces/1"
+CONFLICTS = ("keep", "refuse")
 
 
 def _encode(trace: Any, fluents: tuple[str, ...], drop_empty: bool) -> Word:
@@ -57,15 +65,20 @@ class TraceSet:
       positive, negative: iterables of traces; a trace is a sequence of steps, each a set of
         true fluent names or an ``int`` symbol in ``[0, 2**k)``.
       drop_empty: remove steps with no true fluent (symbol 0).
+      conflicts: ``"refuse"`` (default): a trace labelled both positive and negative is an
+        error; ``"keep"``: both labels are kept and counted (see :meth:`counts`), for the
+        noise-tolerant learners (``learn_dfa(..., "maxsat" | "edsm_noisy")``).
 
     Attributes:
       fluents: ``tuple[str, ...]``.
       positive, negative: ``tuple[tuple[int, ...], ...]`` (duplicates kept, input order).
       drop_empty: ``bool``.
+      conflicts: ``"refuse" | "keep"``.
 
     Raises:
-      ValueError: an unknown fluent or out-of-range symbol, a malformed trace, or a trace that
-        is labelled both positive and negative (named as fluent sets).
+      ValueError: an unknown fluent or out-of-range symbol, a malformed trace, a bad
+        ``conflicts``, or (with ``conflicts="refuse"``) a trace that is labelled both positive
+        and negative (named as fluent sets).
     """
 
     def __init__(
@@ -74,7 +87,10 @@ class TraceSet:
         positive: Iterable[Any] = (),
         negative: Iterable[Any] = (),
         drop_empty: bool = False,
+        conflicts: str = "refuse",
     ) -> None:
+        if not isinstance(conflicts, str) or conflicts not in CONFLICTS:
+            raise ValueError(f"unknown conflicts {conflicts!r}; valid: {list(CONFLICTS)}")
         fluents = tuple(fluents)
         if any(not isinstance(f, str) or not f for f in fluents):
             raise ValueError(f"fluent names must be non-empty strings, got {fluents}")
@@ -82,15 +98,18 @@ class TraceSet:
             raise ValueError(f"duplicate fluent names in {fluents}")
         self.fluents = fluents
         self.drop_empty = bool(drop_empty)
+        self.conflicts = conflicts
         self.positive: tuple[Word, ...] = tuple(_encode(t, fluents, drop_empty) for t in positive)
         self.negative: tuple[Word, ...] = tuple(_encode(t, fluents, drop_empty) for t in negative)
-        both = set(self.positive) & set(self.negative)
-        if both:
-            w = min(both, key=lambda x: (len(x), x))
-            extra = f" (and {len(both) - 1} more)" if len(both) > 1 else ""
-            raise ValueError(
-                f"trace {_names(w, fluents)} is labelled both positive and negative{extra}"
-            )
+        if conflicts == "refuse":
+            both = set(self.positive) & set(self.negative)
+            if both:
+                w = min(both, key=lambda x: (len(x), x))
+                extra = f" (and {len(both) - 1} more)" if len(both) > 1 else ""
+                raise ValueError(
+                    f"trace {_names(w, fluents)} is labelled both positive and negative{extra}; "
+                    "TraceSet(..., conflicts='keep') keeps both for the noise-tolerant learners"
+                )
 
     # ------------------------------------------------------------------ basic views
     @property
@@ -107,14 +126,50 @@ class TraceSet:
         """Distinct negative traces, sorted by (length, symbols)."""
         return sorted(set(self.negative), key=lambda w: (len(w), w))
 
+    def counts(self) -> dict[Word, tuple[int, int]]:
+        """``{trace: (times positive, times negative)}`` over the distinct traces."""
+        pos = collections.Counter(self.positive)
+        neg = collections.Counter(self.negative)
+        return {w: (pos[w], neg[w]) for w in {**pos, **neg}}
+
+    def words_and_counts(self) -> tuple[list[Word], np.ndarray]:
+        """Distinct traces sorted by (length, symbols) and their counts ``int64[N, 2]``
+        (times positive, times negative)."""
+        c = self.counts()
+        words = sorted(c, key=lambda w: (len(w), w))
+        return words, np.array([c[w] for w in words], dtype=np.int64).reshape(len(words), 2)
+
+    def conflicting(self) -> list[Word]:
+        """Distinct traces labelled both positive and negative (only possible with
+        ``conflicts="keep"``), sorted by (length, symbols)."""
+        both = set(self.positive) & set(self.negative)
+        return sorted(both, key=lambda w: (len(w), w))
+
     def labels(self) -> dict[Word, bool]:
-        """``{trace: label}`` over the distinct traces."""
+        """``{trace: label}`` over the distinct traces.
+
+        Raises:
+          ValueError: a trace is labelled both ways (``conflicts="keep"``); use
+            :meth:`counts` then.
+        """
+        both = self.conflicting()
+        if both:
+            c = self.counts()[both[0]]
+            raise ValueError(
+                f"trace {_names(both[0], self.fluents)} is labelled positive {c[0]} and "
+                f"negative {c[1]} times ({len(both)} conflicting traces): it has no single "
+                "label; use counts() or a noise-tolerant learner ('maxsat', 'edsm_noisy')"
+            )
         d = {w: True for w in self.positive}
         d.update({w: False for w in self.negative})
         return d
 
     def words_and_labels(self) -> tuple[list[Word], np.ndarray]:
-        """Distinct traces sorted by (length, symbols) and their labels ``bool[N]``."""
+        """Distinct traces sorted by (length, symbols) and their labels ``bool[N]``.
+
+        Raises:
+          ValueError: a trace is labelled both ways (see :meth:`labels`).
+        """
         lab = self.labels()
         words = sorted(lab, key=lambda w: (len(w), w))
         return words, np.array([lab[w] for w in words], dtype=bool)
@@ -134,6 +189,7 @@ class TraceSet:
             isinstance(other, TraceSet)
             and self.fluents == other.fluents
             and self.drop_empty == other.drop_empty
+            and self.conflicts == other.conflicts
             and self.positive == other.positive
             and self.negative == other.negative
         )
@@ -141,11 +197,16 @@ class TraceSet:
     def __repr__(self) -> str:
         return (
             f"TraceSet(fluents={self.fluents}, positive={len(self.positive)}, "
-            f"negative={len(self.negative)}, drop_empty={self.drop_empty})"
+            f"negative={len(self.negative)}, drop_empty={self.drop_empty}"
+            + (", conflicts='keep')" if self.conflicts == "keep" else ")")
         )
 
     def summary(self) -> dict[str, Any]:
-        """Counts, unique counts, length min/mean/max and the alphabet used (JSON-ready)."""
+        """Counts, unique counts, length min/mean/max and the alphabet used (JSON-ready).
+
+        With ``conflicts="keep"`` also ``conflicts``, ``n_conflicting`` (distinct traces
+        labelled both ways) and ``n_minority`` (the sum over them of the rarer label's count:
+        the traces every DFA overrules)."""
         all_words = self.positive + self.negative
         lengths = np.array([len(w) for w in all_words]) if all_words else np.zeros(0)
         return {
@@ -160,17 +221,32 @@ class TraceSet:
             "length_max": int(lengths.max()) if lengths.size else 0,
             "alphabet": self.alphabet(),
             "alphabet_fluents": [sorted(valuation(s, self.fluents)) for s in self.alphabet()],
+            **(self._conflict_summary() if self.conflicts == "keep" else {}),
+        }
+
+    def _conflict_summary(self) -> dict[str, Any]:
+        c = self.counts()
+        both = self.conflicting()
+        return {
+            "conflicts": "keep",
+            "n_conflicting": len(both),
+            "n_minority": int(sum(min(c[w]) for w in both)),
         }
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """JSON-ready dict; ``"conflicts": "keep"`` is written only for such sets (files of
+        refusing sets are as before)."""
+        d = {
             "format": FORMAT,
             "fluents": list(self.fluents),
             "drop_empty": self.drop_empty,
             "positive": [_names(w, self.fluents) for w in self.positive],
             "negative": [_names(w, self.fluents) for w in self.negative],
         }
+        if self.conflicts == "keep":
+            d["conflicts"] = "keep"
+        return d
 
     def save(self, path: str) -> None:
         """Write the traces as JSON (steps as lists of fluent names), atomically."""
@@ -182,8 +258,11 @@ class TraceSet:
     def from_dict(cls, d: Any) -> TraceSet:
         """Validate and build from :meth:`to_dict` output.
 
+        A missing ``"conflicts"`` key (files written before it existed) means ``"refuse"``.
+
         Raises:
-          ValueError: not an object, missing keys, bad types, unknown fluents, conflicts.
+          ValueError: not an object, missing keys, bad types, unknown fluents, a bad
+            ``conflicts`` value, or conflicting labels in a refusing set.
         """
         if not isinstance(d, dict):
             raise ValueError(f"a trace set must be a JSON object, got {type(d).__name__}")
@@ -198,6 +277,11 @@ class TraceSet:
         drop = d.get("drop_empty", False)
         if not isinstance(drop, bool):
             raise ValueError("trace set JSON 'drop_empty' must be a boolean")
+        conflicts = d.get("conflicts", "refuse")
+        if conflicts not in CONFLICTS:
+            raise ValueError(
+                f"trace set JSON 'conflicts' must be one of {list(CONFLICTS)}, got {conflicts!r}"
+            )
         for key in ("positive", "negative"):
             traces = d[key]
             if not isinstance(traces, list):
@@ -214,7 +298,7 @@ class TraceSet:
                             f"{key} trace {i}: a step must be a list of fluent names or an "
                             f"int symbol, got {step!r}"
                         )
-        return cls(fl, d["positive"], d["negative"], drop_empty=drop)
+        return cls(fl, d["positive"], d["negative"], drop_empty=drop, conflicts=conflicts)
 
     @classmethod
     def load(cls, path: str) -> TraceSet:
@@ -233,6 +317,8 @@ class TraceSet:
         prefixes: bool = False,
         drop_empty: bool = False,
         lengths: Any = None,
+        observed: Any = None,
+        conflicts: str = "refuse",
     ) -> TraceSet:
         """Label episodes (and, with ``prefixes``, every prefix of each) with a labeller.
 
@@ -245,10 +331,16 @@ class TraceSet:
           fluents: the fluent names (bit ``i`` of a symbol is ``fluents[i]``).
           prefixes: also label every prefix (the empty prefix included).
           drop_empty: remove empty steps after labelling (labels use the full trace).
+          observed: the same episodes as the learner's sensors saw them (same form and
+            lengths, e.g. ``flip_fluents(episodes, p)``): the labels come from ``episodes``,
+            the stored traces from ``observed``. Default: ``episodes``.
+          conflicts: ``"refuse" | "keep"``, as in :class:`TraceSet` (noisy sensors can give
+            one observed trace both labels).
 
         Raises:
-          ValueError: bad shapes, a labeller DFA over other fluents, or conflicting labels
-            (e.g. with ``drop_empty`` when the labeller does not ignore empty steps).
+          ValueError: bad shapes, a labeller DFA over other fluents, ``observed`` of other
+            lengths, or conflicting labels with ``conflicts="refuse"`` (e.g. with
+            ``drop_empty`` when the labeller does not ignore empty steps).
         """
         fluents = tuple(fluents)
         k = len(fluents)
@@ -284,9 +376,15 @@ class TraceSet:
             labs = [bool(label([valuation(s, fluents) for s in w])) for w in samples]
         else:
             raise ValueError(f"label must be a DFA or a callable, got {type(label).__name__}")
+        if observed is not None:
+            seen = _episodes_to_words(observed, fluents, lengths)
+            if [len(w) for w in seen] != [len(w) for w in words]:
+                raise ValueError("observed episodes must have the same number and lengths as "
+                                 "the episodes")
+            samples = [o[:t] for o in seen for t in range(len(o) + 1)] if prefixes else seen
         pos = [w for w, y in zip(samples, labs, strict=True) if y]
         neg = [w for w, y in zip(samples, labs, strict=True) if not y]
-        return cls(fluents, pos, neg, drop_empty=drop_empty)
+        return cls(fluents, pos, neg, drop_empty=drop_empty, conflicts=conflicts)
 
     def split(self, test_fraction: float = 0.25, seed: int = 0) -> tuple[TraceSet, TraceSet]:
         """Deterministic train/test split of the distinct traces (a trace and its duplicates
@@ -297,7 +395,7 @@ class TraceSet:
         """
         if not 0.0 <= test_fraction <= 1.0:
             raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
-        words, _ = self.words_and_labels()
+        words, _ = self.words_and_counts()
         rng = np.random.default_rng(seed)
         perm = rng.permutation(len(words))
         n_test = int(round(test_fraction * len(words)))
@@ -306,9 +404,9 @@ class TraceSet:
         def part(ws: tuple[Word, ...], test: bool) -> list[Word]:
             return [w for w in ws if (w in test_words) == test]
 
-        d = self.drop_empty
-        train = TraceSet(self.fluents, part(self.positive, False), part(self.negative, False), d)
-        test = TraceSet(self.fluents, part(self.positive, True), part(self.negative, True), d)
+        d, c = self.drop_empty, self.conflicts
+        train = TraceSet(self.fluents, part(self.positive, False), part(self.negative, False), d, c)
+        test = TraceSet(self.fluents, part(self.positive, True), part(self.negative, True), d, c)
         return train, test
 
 
@@ -398,3 +496,92 @@ def sample_traces(
                 if len(pos) + len(neg) < n:
                     (pos if y else neg).append(w)
     return TraceSet(dfa.fluents, pos, neg, drop_empty=drop_empty)
+
+
+# --------------------------------------------------------------------------------------------
+# noise and stand-in negatives
+# --------------------------------------------------------------------------------------------
+
+
+def _check_probability(name: str, p: Any) -> float:
+    if isinstance(p, bool) or not isinstance(p, int | float | np.floating) or not 0 <= p <= 1:
+        raise ValueError(f"{name} must be a probability in [0, 1], got {p!r}")
+    return float(p)
+
+
+def flip_labels(traces: TraceSet, p: float, seed: int = 0) -> TraceSet:
+    """Each trace's label flipped independently with probability ``p`` (label noise).
+
+    Occurrences are drawn in order, positives first; deterministic in ``seed``.
+
+    Returns:
+      A :class:`TraceSet` with ``conflicts="keep"`` (a duplicated trace may now carry both
+      labels): the kept positives then the flipped negatives as ``positive``, the kept
+      negatives then the flipped positives as ``negative``.
+
+    Raises:
+      ValueError: ``p`` outside ``[0, 1]`` or ``traces`` not a TraceSet.
+    """
+    p = _check_probability("p", p)
+    if not isinstance(traces, TraceSet):
+        raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
+    flip = np.random.default_rng(seed).random(len(traces)) < p
+    fp, fn = flip[: len(traces.positive)], flip[len(traces.positive):]
+    pos = [w for w, f in zip(traces.positive, fp, strict=True) if not f]
+    neg = [w for w, f in zip(traces.negative, fn, strict=True) if not f]
+    pos += [w for w, f in zip(traces.negative, fn, strict=True) if f]
+    neg += [w for w, f in zip(traces.positive, fp, strict=True) if f]
+    return TraceSet(traces.fluents, pos, neg, traces.drop_empty, conflicts="keep")
+
+
+def flip_fluents(episodes: Any, p: float, seed: int = 0, lengths: Any = None) -> np.ndarray:
+    """Each fluent bit of each step flipped independently with probability ``p`` (sensor
+    noise), on a ``bool[N, T, k]`` episode array; steps at or past ``lengths`` (``int[N]``)
+    are left as they are. Deterministic in ``seed``. Use the result as ``observed`` in
+    :meth:`TraceSet.from_episodes` to keep the labels of the true episodes.
+
+    Returns:
+      ``bool[N, T, k]``.
+
+    Raises:
+      ValueError: ``p`` outside ``[0, 1]``, not a 3-D array, or bad ``lengths``.
+    """
+    p = _check_probability("p", p)
+    arr = np.asarray(episodes).astype(bool)
+    if arr.ndim != 3:
+        raise ValueError(f"episodes must be a bool[N, T, k] array, got shape {arr.shape}")
+    n, t_max, _ = arr.shape
+    lens = np.full(n, t_max) if lengths is None else np.asarray(lengths).reshape(-1)
+    if lens.shape != (n,) or (lens < 0).any() or (lens > t_max).any():
+        raise ValueError(f"lengths must be int[{n}] in [0, {t_max}], got {lengths!r}")
+    flip = np.random.default_rng(seed).random(arr.shape) < p
+    flip &= (np.arange(t_max)[None, :] < lens[:, None])[:, :, None]
+    return arr ^ flip
+
+
+def random_walks(
+    traces: TraceSet, n: int, seed: int = 0, symbols: Sequence[int] | None = None
+) -> list[Word]:
+    """``n`` random words "of the same lengths" as the positive traces: each length drawn
+    from the positives' lengths (all traces' if there are no positives), each step uniform
+    over ``symbols`` (default: the symbols that occur in ``traces``). Deterministic in
+    ``seed``. These are the stand-in negatives of ``learn_dfa(..., "maxsat",
+    random_walks=n)``.
+
+    Raises:
+      ValueError: ``n < 0`` or a symbol outside ``[0, 2**k)``.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+        raise ValueError(f"n must be a non-negative int, got {n!r}")
+    syms = np.asarray(traces.alphabet() if symbols is None else list(symbols), dtype=np.int64)
+    if syms.size and (syms.min() < 0 or syms.max() >= traces.n_symbols):
+        raise ValueError(f"symbols must be in [0, {traces.n_symbols}), got {symbols!r}")
+    source = traces.positive or traces.negative
+    pool = np.array([len(w) for w in source] or [0], dtype=np.int64)
+    width = int(pool.max())
+    if width and not syms.size:
+        raise ValueError("no symbols to draw the random walks from")
+    rng = np.random.default_rng(seed)
+    lens = rng.choice(pool, size=n)
+    body = rng.choice(syms, size=(n, width)) if width else np.zeros((n, 0), np.int64)
+    return [tuple(body[i, : lens[i]].tolist()) for i in range(n)]
