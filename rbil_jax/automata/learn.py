@@ -4,13 +4,18 @@
 
 * ``"lstar"``: Angluin's L* against a teacher simulated from the traces (:mod:`.lstar`); the
   paper's method with ``oracle="open"``;
-* ``"rpni"``, ``"edsm"``, ``"sat"``: passive learners on the prefix tree (:mod:`.passive`),
+* ``"rpni"``, ``"edsm"``, ``"sat"``: passive learners on the prefix tree (:mod:`.passive`);
+* ``"maxsat"`` (:mod:`.maxsat`) and ``"edsm_noisy"`` (:mod:`.noisy`): the noise-tolerant
+  learners, for trace sets whose labels may be wrong (``TraceSet(..., conflicts="keep")``):
+  they overrule some traces, listed in ``info["overruled"]``,
 
 on the *local* alphabet (the symbols that occur in the data; with ``drop_empty`` symbol 0 is
 never in it) and returns a complete, minimal :class:`~rbil_jax.automata.dfa.DFA` over all
 ``2**k`` symbols that classifies every trace as labelled. Symbols outside the local alphabet
 (and transitions the learner left undefined) go to a rejecting sink (``unseen="sink"``) or
 loop on the state (``unseen="self"``); with ``drop_empty`` symbol 0 always self-loops.
+
+The choice tuples :data:`ALGORITHMS`, :data:`ORACLES`, :data:`PASSIVE` are defined here only.
 """
 
 from __future__ import annotations
@@ -38,22 +43,30 @@ from rbil_jax.automata.lstar import (
 )
 from rbil_jax.automata.passive import (
     build_apta,
+    build_apta_counts,
     build_apta_padded,
     edsm,
     rpni,
     sat_identify,
 )
-from rbil_jax.automata.traces import TraceSet
+from rbil_jax.automata.traces import TraceSet, _names, random_walks
 
-ALGORITHMS = ("edsm", "lstar", "rpni", "sat")
+#: the learners of :func:`learn_dfa`
+ALGORITHMS = ("edsm", "edsm_noisy", "lstar", "maxsat", "rpni", "sat")
+#: L*'s membership oracles built from the traces
 ORACLES = ("closed", "hybrid", "open")
+#: the passive models behind ``oracle="hybrid"``
 PASSIVE = ("edsm", "rpni", "sat")
+#: the learners that accept conflicting labels and overrule some traces
+NOISY = ("edsm_noisy", "maxsat")
 UNSEEN = ("self", "sink")
 _OPTIONS = {
     "rpni": set(),
     "edsm": set(),
     "sat": {"solver", "max_states", "clique"},
     "lstar": {"max_rounds", "max_states", "solver", "clique"},
+    "maxsat": {"noise", "max_states", "time_limit", "solver", "clique", "random_walks", "seed"},
+    "edsm_noisy": {"tolerance", "alpha"},
 }
 _LSTAR_OWN = ("max_rounds", "max_states")  # L*'s; the rest go to the hybrid's SAT model
 _SAT_OPTIONS = ("solver", "max_states", "clique")
@@ -113,6 +126,19 @@ def _expand(
     return minimize(DFA.create(out, np.append(acc, False), 0, fluents))
 
 
+def _seen_symbols(syms: np.ndarray, lengths: np.ndarray, k_sym: int) -> list[int]:
+    """The sorted symbols that occur in padded words (the local alphabet)."""
+    valid = np.arange(syms.shape[1])[None, :] < lengths[:, None]
+    return np.flatnonzero(np.bincount(syms[valid], minlength=k_sym)).tolist()
+
+
+def _local_index(alphabet: list[int], k_sym: int) -> np.ndarray:
+    """``int64[2**k]``: each symbol's index in the local alphabet (-1 outside it)."""
+    lut = np.full(k_sym, -1, dtype=np.int64)
+    lut[alphabet] = np.arange(len(alphabet))
+    return lut
+
+
 def learn_dfa(
     traces: TraceSet,
     algorithm: str = "rpni",
@@ -126,7 +152,8 @@ def learn_dfa(
 
     Args:
       traces: the labelled traces.
-      algorithm: ``"rpni" | "edsm" | "sat" | "lstar"``.
+      algorithm: ``"rpni" | "edsm" | "sat" | "lstar"`` (exact fits) or ``"maxsat" |
+        "edsm_noisy"`` (noise-tolerant; see :func:`_learn_noisy` for their options).
       oracle: for ``"lstar"``: ``"open"`` (the paper's), ``"closed"`` (the original code's),
         ``"hybrid"`` (trace labels, else a ``passive`` model), or a perfect teacher: a
         :class:`DFA` over the same fluents (membership by the DFA, equivalence on the traces
@@ -138,14 +165,21 @@ def learn_dfa(
         ``clique`` (bool); ``lstar``: ``max_rounds``, ``max_states``, and with
         ``oracle="hybrid", passive="sat"`` also ``solver`` and ``clique``, which go to the
         passive SAT model together with ``max_states`` (the model then has at most
-        ``max_states`` states, or ``RuntimeError``).
+        ``max_states`` states, or ``RuntimeError``); ``maxsat``: ``noise`` (``None``: MDL, or
+        a bound in ``[0, 1)``), ``max_states``, ``time_limit`` (seconds), ``solver`` (RC2's,
+        default ``"g3"``), ``clique``, ``random_walks`` (int: learn from few negatives),
+        ``seed``; ``edsm_noisy``: ``tolerance`` (default 0.1), ``alpha`` (default 0.05).
 
     Returns:
       The minimal complete DFA over ``2**k`` symbols (initial state 0), or ``(dfa, info)``.
+      For the noise-tolerant learners, ``info["overruled"]`` lists the traces the DFA
+      overrules (``trace`` as fluent-name lists, the ``label`` it overrules, ``count``) and
+      ``info["n_overruled"]`` counts them.
 
     Raises:
-      ValueError: an unknown algorithm, oracle, passive learner, unseen policy or option; a
-        teacher DFA over other fluents or that disagrees with a trace's label.
+      ValueError: an unknown algorithm, oracle, passive learner, unseen policy or option (or
+        a bad option value); a teacher DFA over other fluents or that disagrees with a trace's
+        label; conflicting labels for an exact learner.
     """
     if not isinstance(traces, TraceSet):
         raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
@@ -170,6 +204,15 @@ def learn_dfa(
                 f"(got oracle={oracle if isinstance(oracle, str) else type(oracle).__name__!r}, "
                 f"passive={passive!r}); L*'s own options: {list(_LSTAR_OWN)}"
             )
+    if algorithm not in NOISY and traces.conflicting():
+        w = traces.conflicting()[0]
+        raise ValueError(
+            f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
+            f"({len(traces.conflicting())} conflicting traces): {algorithm!r} fits the labels "
+            f"exactly; use a noise-tolerant learner: {list(NOISY)}"
+        )
+    if algorithm in NOISY:
+        return _learn_noisy(traces, algorithm, unseen, return_info, options)
     fl = traces.fluents
     t0 = time.perf_counter()
     k_sym = 1 << len(fl)
@@ -182,11 +225,9 @@ def learn_dfa(
     if teacher is not None:
         alphabet = [s for s in range(k_sym) if not (traces.drop_empty and s == 0)]
     else:
-        valid = np.arange(syms.shape[1])[None, :] < lengths[:, None]
-        alphabet = np.flatnonzero(np.bincount(syms[valid], minlength=k_sym)).tolist()
+        alphabet = _seen_symbols(syms, lengths, k_sym)
     m = len(alphabet)
-    lut = np.full(k_sym, -1, dtype=np.int64)
-    lut[alphabet] = np.arange(m)
+    lut = _local_index(alphabet, k_sym)
     info: dict[str, Any] = {"algorithm": algorithm, "alphabet": alphabet, "unseen": unseen}
 
     if m == 0:  # only empty traces (or none)
@@ -358,3 +399,90 @@ def dfa_report(
                 v = info[k]
                 rep[k] = v.item() if isinstance(v, np.generic) else v
     return rep
+
+
+# --------------------------------------------------------------------------------------------
+# noise-tolerant learners
+# --------------------------------------------------------------------------------------------
+
+
+def _learn_noisy(
+    traces: TraceSet, algorithm: str, unseen: str, return_info: bool, options: dict[str, Any]
+) -> DFA | tuple[DFA, dict[str, Any]]:
+    """``maxsat`` / ``edsm_noisy`` on the distinct traces weighted by their label counts.
+
+    ``maxsat`` with ``random_walks=R`` learns from few negatives: ``R`` random walks of the
+    positives' lengths (:func:`~rbil_jax.automata.traces.random_walks`, ``seed``) are added as
+    soft negatives, the traces' own labels are hard; the size criterion (``noise`` or MDL)
+    counts the walks the DFA accepts (``info["walks_accepted"]``).
+    """
+    from rbil_jax.automata.maxsat import maxsat_identify
+    from rbil_jax.automata.noisy import edsm_noisy
+
+    t0 = time.perf_counter()
+    fl, k_sym = traces.fluents, 1 << len(traces.fluents)
+    words, counts = traces.words_and_counts()
+    n_walks, seed = options.get("random_walks", 0), options.get("seed", 0)
+    for name, v in (("random_walks", n_walks), ("seed", seed)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
+            raise ValueError(f"{name} must be a non-negative int, got {v!r}")
+    if n_walks and (algorithm != "maxsat" or traces.conflicting()):
+        raise ValueError("random_walks is for maxsat on traces without conflicting labels")
+    walks = random_walks(traces, n_walks, seed) if n_walks else []
+    heavy = len(walks) + 1  # a trace outweighs all the walks: its label is hard
+    syms, lengths = pad_symbols(words + walks)
+    weights = np.vstack([counts * (heavy if walks else 1),
+                         np.tile([[0, 1]], (len(walks), 1))]).astype(np.int64)
+    alphabet = _seen_symbols(syms, lengths, k_sym)
+    lut = _local_index(alphabet, k_sym)
+    info: dict[str, Any] = {"algorithm": algorithm, "alphabet": alphabet, "unseen": unseen}
+    if not alphabet:  # only empty traces (or none): one state, by majority
+        table = np.zeros((1, 0), np.int32)
+        acc = np.array([bool(weights[:, 0].sum() > weights[:, 1].sum())])
+    else:
+        apta = build_apta_counts(lut[syms], lengths, weights, len(alphabet))
+        tolerance = options.get("tolerance", 0.1)
+        if algorithm == "edsm_noisy":
+            table, acc, extra = edsm_noisy(apta, tolerance, options.get("alpha", 0.05))
+        else:
+            noise = options.get("noise")
+
+            def incumbent() -> tuple[np.ndarray, np.ndarray, int]:
+                t, a, e = edsm_noisy(apta, 0.1 if noise is None else max(noise, 1e-9))
+                return t, a, e["cost"]
+
+            table, acc, extra = maxsat_identify(
+                apta, noise, options.get("max_states"), options.get("time_limit"),
+                options.get("solver", "g3"), options.get("clique", True),
+                total=len(walks) or None, incumbent=None if walks else incumbent,
+                hard_above=heavy if walks else None)
+        info.update(extra)
+    info["raw_states"] = int(table.shape[0])
+    dfa = _expand(table, acc, alphabet, fl, unseen, traces.drop_empty)
+    pred = accepts_padded(dfa, syms, lengths)
+    _overruled_info(info, traces, words, counts, pred[: len(words)], pred[len(words):])
+    info["time_s"] = time.perf_counter() - t0
+    info["states"] = dfa.n_states
+    return (dfa, info) if return_info else dfa
+
+
+def _overruled_info(
+    info: dict[str, Any], traces: TraceSet, words: list, counts: np.ndarray,
+    pred: np.ndarray, walks_pred: np.ndarray,
+) -> None:
+    """``info["overruled"]`` (each distinct trace whose label the DFA overrules: ``trace``,
+    ``label``, ``count``), ``n_overruled``, and ``walks_accepted`` for random walks."""
+    over = np.where(pred, counts[:, 1], counts[:, 0]) if len(words) else np.zeros(0, np.int64)
+    info["overruled"] = [
+        {"trace": _names(words[i], traces.fluents), "label": not bool(pred[i]),
+         "count": int(over[i])}
+        for i in np.flatnonzero(over)
+    ]
+    info["n_overruled"] = int(over.sum())
+    info["n_traces"] = len(traces)
+    if len(walks_pred):
+        info["walks_accepted"] = int(walks_pred.sum())
+        info["random_walks"] = int(len(walks_pred))
+    elif "cost" in info and info["cost"] != info["n_overruled"]:
+        raise RuntimeError(f"maxsat's cost {info['cost']} differs from the {info['n_overruled']} "
+                           "traces its DFA overrules (a bug)")

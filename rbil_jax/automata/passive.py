@@ -44,14 +44,17 @@ class APTA:
 
     Attributes:
       delta: ``int32[N, m]`` child on each symbol, ``-1`` for none.
-      label: ``int8[N]``: 1 accepted, 0 rejected, -1 unlabelled.
+      label: ``int8[N]``: 1 accepted, 0 rejected, -1 unlabelled (or, with counts, a tie).
       parent: ``int32[N]`` parent node (``-1`` for the root); parent_sym: ``int32[N]`` symbol.
+      counts: ``int64[N, 2]`` or ``None``: how often each node's word is labelled positive
+        and negative (:func:`build_apta_counts`; ``label`` is then the majority).
     """
 
     delta: np.ndarray
     label: np.ndarray
     parent: np.ndarray
     parent_sym: np.ndarray
+    counts: np.ndarray | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -74,25 +77,15 @@ def build_apta(words: Sequence[Word], labels: Sequence[bool], n_symbols: int) ->
     return build_apta_padded(syms, lengths, np.asarray(labels, dtype=bool), n_symbols)
 
 
-def build_apta_padded(
-    syms: np.ndarray, lengths: np.ndarray, labels: np.ndarray, n_symbols: int
-) -> APTA:
-    """The APTA of padded words ``syms`` (``int[N, L]``, entries past ``lengths[i]`` ignored)
-    with ``labels`` (``bool[N]``), built level by level with numpy: at depth ``d`` the nodes
-    are the distinct keys ``parent * m + symbol`` of the words longer than ``d``; as the
-    parents are already numbered in shortlex order, sorting the keys (``np.unique``) numbers
-    the new level in shortlex order too.
-
-    Raises:
-      ValueError: a word labelled both ways, or a symbol out of range.
-    """
-    m = int(n_symbols)
+def _prefix_tree(
+    syms: np.ndarray, lengths: np.ndarray, m: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(parent int64[V], parent_sym int64[V], end int64[N])``: the prefix tree of padded
+    words in shortlex node order, and the node of each whole word (see
+    :func:`build_apta_padded`)."""
     syms = np.asarray(syms, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64)
-    labels = np.asarray(labels, dtype=bool)
     n_words = lengths.size
-    if labels.shape != (n_words,):
-        raise ValueError(f"{labels.size} labels for {n_words} words")
     width = int(lengths.max()) if n_words else 0
     if width:
         valid = np.arange(width)[None, :] < lengths[:, None]
@@ -117,8 +110,60 @@ def build_apta_padded(
         n_nodes += keys.size
         done = active[lengths[active] == d + 1]
         end[done] = node[done]
-    parent = np.concatenate(parents)
-    psym = np.concatenate(psyms)
+    return np.concatenate(parents), np.concatenate(psyms), end
+
+
+def build_apta_counts(
+    syms: np.ndarray, lengths: np.ndarray, counts: np.ndarray, n_symbols: int
+) -> APTA:
+    """The APTA of padded words whose labels may conflict: node ``v`` counts how often its
+    word is labelled positive and negative (``counts`` of the words that end there, summed);
+    ``label`` is the majority label (-1 for a tie or no label). Same node order as
+    :func:`build_apta_padded`.
+
+    Args:
+      syms, lengths: padded words ``int[N, L]``, ``int[N]`` (a word may repeat).
+      counts: ``int[N, 2]``: each word's (times positive, times negative), non-negative.
+
+    Raises:
+      ValueError: counts of the wrong shape or negative, a symbol out of range.
+    """
+    n_words = np.size(lengths)
+    c = np.asarray(counts)
+    if c.shape != (n_words, 2) or (c.size and not np.issubdtype(c.dtype, np.integer)):
+        raise ValueError(f"counts must be int[{n_words}, 2], got {c.dtype}{list(c.shape)}")
+    if (c < 0).any():
+        raise ValueError("counts must be non-negative")
+    parent, psym, end = _prefix_tree(syms, lengths, int(n_symbols))
+    n_nodes = parent.size
+    node_counts = np.zeros((n_nodes, 2), np.int64)
+    np.add.at(node_counts, end, c.astype(np.int64))
+    p, q = node_counts[:, 0], node_counts[:, 1]
+    label = np.where(p > q, 1, np.where(q > p, 0, -1)).astype(np.int8)
+    delta = np.full((n_nodes, int(n_symbols)), -1, dtype=np.int32)
+    kids = np.arange(1, n_nodes)
+    delta[parent[kids], psym[kids]] = kids
+    return APTA(delta, label, parent.astype(np.int32), psym.astype(np.int32), node_counts)
+
+
+def build_apta_padded(
+    syms: np.ndarray, lengths: np.ndarray, labels: np.ndarray, n_symbols: int
+) -> APTA:
+    """The APTA of padded words ``syms`` (``int[N, L]``, entries past ``lengths[i]`` ignored)
+    with ``labels`` (``bool[N]``), built level by level with numpy: at depth ``d`` the nodes
+    are the distinct keys ``parent * m + symbol`` of the words longer than ``d``; as the
+    parents are already numbered in shortlex order, sorting the keys (``np.unique``) numbers
+    the new level in shortlex order too.
+
+    Raises:
+      ValueError: a word labelled both ways, or a symbol out of range.
+    """
+    m = int(n_symbols)
+    labels = np.asarray(labels, dtype=bool)
+    if labels.shape != (np.size(lengths),):
+        raise ValueError(f"{labels.size} labels for {np.size(lengths)} words")
+    parent, psym, end = _prefix_tree(syms, lengths, m)
+    n_nodes = parent.size
     label = np.full(n_nodes, -1, dtype=np.int8)
     label[end[labels]] = 1
     neg = end[~labels]
@@ -356,21 +401,24 @@ def _incompatible_l(delta: list[list[int]], label: list[int], v: int, w: int) ->
     return False
 
 
-def _sat_clauses(apta: APTA, n: int, clique: list[int]) -> np.ndarray | list[list[int]]:
-    """CNF for "the APTA can be coloured with n colours" (lists of DIMACS literals)."""
-    N, m = apta.n_nodes, apta.n_symbols
-    cols = np.arange(n)
-    x = np.arange(N * n).reshape(N, n) + 1  # x[v, i]: node v has colour i
-    z = N * n + 1 + cols  # z[i]: colour i accepts
-    y = (N * n + n + 1 + np.arange(m * n * n)).reshape(m, n, n)  # y[a, i, j]: i -a-> j
+def sat_variables(
+    n_nodes: int, n: int, m: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The DIMACS variables of the colouring encoding: ``x int64[N, n]`` (node ``v`` has
+    colour ``i``), ``z int64[n]`` (colour ``i`` accepts), ``y int64[m, n, n]`` (``i -a-> j``);
+    numbered ``1 .. N*n + n + m*n*n`` in that order."""
+    x = np.arange(n_nodes * n).reshape(n_nodes, n) + 1
+    z = n_nodes * n + 1 + np.arange(n)
+    y = (n_nodes * n + n + 1 + np.arange(m * n * n)).reshape(m, n, n)
+    return x, z, y
+
+
+def transition_clauses(apta: APTA, n: int, x: np.ndarray, y: np.ndarray) -> list[list[int]]:
+    """The clauses that tie the colours to a complete deterministic transition table: a
+    parent of colour ``i`` and its ``a``-child of colour ``j`` force ``y[a, i, j]`` (and
+    back), at most and at least one target per ``(a, i)``."""
+    m = apta.n_symbols
     out: list[list[int]] = []
-    out += x.tolist()  # every node has a colour
-    acc = np.flatnonzero(apta.label == 1)
-    rej = np.flatnonzero(apta.label == 0)
-    if acc.size:
-        out += np.stack([-x[acc], np.broadcast_to(z, (acc.size, n))], -1).reshape(-1, 2).tolist()
-    if rej.size:
-        out += np.stack([-x[rej], np.broadcast_to(-z, (rej.size, n))], -1).reshape(-1, 2).tolist()
     kids = np.flatnonzero(apta.parent >= 0)
     if kids.size:
         p = apta.parent[kids]
@@ -389,8 +437,43 @@ def _sat_clauses(apta: APTA, n: int, clique: list[int]) -> np.ndarray | list[lis
         amo = np.stack([-y[:, :, i], -y[:, :, j]], -1).reshape(-1, 2)
         out += amo.tolist()
     out += y.reshape(m * n, n).tolist()  # at least one target per (a, i): complete DFA
+    return out
+
+
+def _sat_clauses(apta: APTA, n: int, clique: list[int]) -> list[list[int]]:
+    """CNF for "the APTA can be coloured with n colours" (lists of DIMACS literals)."""
+    x, z, _y = sat_variables(apta.n_nodes, n, apta.n_symbols)
+    out: list[list[int]] = []
+    out += x.tolist()  # every node has a colour
+    acc = np.flatnonzero(apta.label == 1)
+    rej = np.flatnonzero(apta.label == 0)
+    if acc.size:
+        out += np.stack([-x[acc], np.broadcast_to(z, (acc.size, n))], -1).reshape(-1, 2).tolist()
+    if rej.size:
+        out += np.stack([-x[rej], np.broadcast_to(-z, (rej.size, n))], -1).reshape(-1, 2).tolist()
+    out += transition_clauses(apta, n, x, _y)
     out += [[int(x[v, k])] for k, v in enumerate(clique[:n])]  # symmetry breaking
     return out
+
+
+def decode_colouring(
+    model: list[int], n_nodes: int, n: int, m: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(int32[n, m], bool[n])``: the transition table and acceptance of a model of the
+    colouring encoding, states renumbered so that the root's colour is state 0."""
+    pos = np.zeros(n_nodes * n + n + m * n * n + 1, dtype=bool)
+    lits = np.asarray(model)
+    lits = lits[(lits > 0) & (lits < pos.size)]
+    pos[lits] = True
+    xv = pos[1 : n_nodes * n + 1].reshape(n_nodes, n)
+    zv = pos[n_nodes * n + 1 : n_nodes * n + n + 1]
+    yv = pos[n_nodes * n + n + 1 :].reshape(m, n, n)
+    table = np.argmax(yv, axis=2).T.astype(np.int32)  # [n, m]
+    init = int(np.argmax(xv[0]))
+    order = [init] + [i for i in range(n) if i != init]
+    remap = np.empty(n, dtype=np.int32)
+    remap[order] = np.arange(n)
+    return remap[table[order]], zv[order]
 
 
 def sat_identify(
@@ -433,20 +516,7 @@ def sat_identify(
         t_enc += t1 - t0
         t_solve += t2 - t1
         if sat:
-            pos = np.zeros(N * n + n + m * n * n + 1, dtype=bool)
-            lits = np.asarray(model)
-            pos[lits[lits > 0]] = True
-            xv = pos[1 : N * n + 1].reshape(N, n)
-            zv = pos[N * n + 1 : N * n + n + 1]
-            yv = pos[N * n + n + 1 :].reshape(m, n, n)
-            table = np.argmax(yv, axis=2).T.astype(np.int32)  # [n, m]
-            init = int(np.argmax(xv[0]))
-            # renumber so that the initial state is 0
-            order = [init] + [i for i in range(n) if i != init]
-            remap = np.empty(n, dtype=np.int32)
-            remap[order] = np.arange(n)
-            table = remap[table[order]]
-            acc = zv[order]
+            table, acc = decode_colouring(model, N, n, m)
             info = {
                 "clique_size": len(cq),
                 "sat_calls": calls,
