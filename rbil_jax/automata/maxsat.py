@@ -340,15 +340,18 @@ def solve_size(
 def description_length(n: int, m: int, cost: int, total: int) -> float:
     """Bits to send the traces' labels with an ``n``-state DFA over ``m`` symbols: the DFA
     (``n * m * log2 n`` for the table plus ``n`` acceptance bits; 1 bit for one state) and
-    which ``cost`` of the ``total`` labelled traces it overrules (``log2 C(total, cost)``)."""
+    which ``cost`` of the ``total`` labelled traces it overrules (``log2 C(total, cost)``, held
+    at its maximum past ``total / 2`` so that overruling more never costs fewer bits)."""
     model = n * m * math.log2(n) + n if n > 1 else 1.0
-    cost = min(max(int(cost), 0), int(total))
+    cost = min(max(int(cost), 0), int(total) // 2)
     data = math.lgamma(total + 1) - math.lgamma(cost + 1) - math.lgamma(total - cost + 1)
     return model + data / math.log(2)
 
 
 def _mdl_budget(n: int, m: int, total: int, best: float) -> int:
     """The largest cost with which ``n`` states still need at most ``best`` bits (-1: none)."""
+    if description_length(n, m, total, total) <= best:
+        return total
     lo, hi = -1, total // 2  # description_length grows with the cost up to total / 2
     while lo < hi:
         mid = (lo + hi + 1) // 2

@@ -1,16 +1,18 @@
-"""Noise-tolerant state merging: EDSM with Alergia's test and a bounded share of overruled labels.
+"""Noise-tolerant state merging: EDSM whose merge test tolerates a bounded share of conflicts.
 
 The prefix tree carries label *counts* (:func:`~rbil_jax.automata.passive.build_apta_counts`); a
 block of merged nodes accepts iff it holds more positive than negative labels, and overrules its
 rarer label, ``min(P, N)``. A merge (a blue state folded into a red one, as in
 :func:`~rbil_jax.automata.passive.edsm`) pairs blocks; it is allowed iff
 
-1. no pair of labelled blocks it folds together differs significantly in its share of positive
+1. it overrules at most ``tolerance`` times as many labels as it folds pairs of labelled
+   blocks (the merge's share of conflicts is bounded);
+2. no pair of labelled blocks it folds together differs significantly in its share of positive
    labels: Alergia's Hoeffding test, ``|P1/n1 - P2/n2| <= sqrt(ln(2/alpha) / 2) *
    (1/sqrt(n1) + 1/sqrt(n2))`` (Carrasco & Oncina 1994, on acceptance frequencies): a single
    label against many is never significant, so isolated wrong labels are outvoted, while a
    repeated systematic disagreement is refused;
-2. the hypothesis then overrules at most ``irreducible + floor(tolerance * total)`` labels
+3. the hypothesis then overrules at most ``irreducible + floor(tolerance * total)`` labels
    (``irreducible``: the rarer label summed over the distinct traces, which every DFA overrules;
    ``total``: all labelled traces).
 
@@ -50,12 +52,14 @@ class CountMerger:
         self.log: list[tuple] = []
         self.hoeffding = math.inf  # Alergia's sqrt(ln(2/alpha)/2); inf: no test
         self.significant = False
+        self.pairs = 0
 
     def merge(self, r: int, b: int, edge: tuple[int, int]) -> tuple[int, int]:
         """Fold blue ``b`` (entered by ``edge = (state, symbol)``) into red ``r``; returns
         ``(score, D)``: the agreeing minus the disagreeing pairs of labelled blocks (by
-        majority label) and the overruled labels the merge adds; ``significant`` tells whether
-        a folded pair failed the Hoeffding test. Undo with :meth:`undo`."""
+        majority label) and the overruled labels the merge adds; ``pairs`` counts the folded
+        pairs of labelled blocks, ``significant`` tells whether one failed the Hoeffding
+        test. Undo with :meth:`undo`."""
         rows, kids, pos, neg, rep = self.rows, self.kids, self.pos, self.neg, self.rep
         pr, pa = edge
         kp = kids[pr]
@@ -66,6 +70,7 @@ class CountMerger:
         clog: list[tuple[int, int, int, int]] = []
         evidence = added = 0
         significant = False
+        pairs = 0
         stack = [(r, b)]
         while stack:
             q, t = stack.pop()
@@ -74,6 +79,7 @@ class CountMerger:
             if pt or nt or rep[t] < rep[q]:
                 clog.append((q, pq, nq, rep[q]))
                 if (pq or nq) and (pt or nt):
+                    pairs += 1
                     agree = (pq > nq) - (pq < nq)
                     evidence += agree * ((pt > nt) - (pt < nt))
                     added += min(pq + pt, nq + nt) - min(pq, nq) - min(pt, nt)
@@ -95,6 +101,7 @@ class CountMerger:
         self.log.append((pr, pa, b, j, dlog, clog, self.overruled))
         self.overruled += added
         self.significant = significant
+        self.pairs = pairs
         return evidence, added
 
     def undo(self) -> None:
@@ -140,7 +147,8 @@ def edsm_noisy(
 
     Args:
       apta: an APTA with counts.
-      tolerance: the tolerated share of overruled labels, in ``[0, 1)``.
+      tolerance: the tolerated share of overruled labels, per merge and in all, in
+        ``[0, 1)``.
       alpha: the Hoeffding test's level, in ``(0, 1)``, or ``None`` for no test (only the
         bound): larger values refuse more merges.
 
@@ -176,7 +184,8 @@ def edsm_noisy(
             for r in red:
                 attempts += 1
                 evidence, added = mg.merge(r, b, i)
-                allowed = mg.overruled <= cap and not mg.significant
+                allowed = (mg.overruled <= cap and not mg.significant
+                           and added <= tolerance * mg.pairs)
                 mg.undo()
                 if allowed:
                     ok = True
