@@ -448,8 +448,7 @@ def _learn_noisy(
             noise = options.get("noise")
 
             def incumbent() -> tuple[np.ndarray, np.ndarray, int]:
-                t, a, e = edsm_noisy(apta, 0.1 if noise is None else max(noise, 1e-9))
-                return t, a, e["cost"]
+                return _best_heuristic(apta, noise)
 
             table, acc, extra = maxsat_identify(
                 apta, noise, options.get("max_states"), options.get("time_limit"),
@@ -464,6 +463,22 @@ def _learn_noisy(
     info["time_s"] = time.perf_counter() - t0
     info["states"] = dfa.n_states
     return (dfa, info) if return_info else dfa
+
+
+def _best_heuristic(apta: Any, noise: float | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """MaxSAT's incumbent: ``edsm_noisy`` at a few tolerances (and ``noise``), the DFA of the
+    shortest description (:func:`~rbil_jax.automata.maxsat.description_length`)."""
+    from rbil_jax.automata.maxsat import _states_of, description_length
+    from rbil_jax.automata.noisy import edsm_noisy
+
+    total = int(apta.counts.sum())
+    best = None
+    for tol in sorted({0.05, 0.1, 0.2} | ({noise} if noise else set())):
+        t, a, e = edsm_noisy(apta, tol)
+        bits = description_length(_states_of(t), apta.n_symbols, e["cost"], total)
+        if best is None or bits < best[0]:
+            best = (bits, t, a, e["cost"])
+    return best[1], best[2], best[3]
 
 
 def _overruled_info(
