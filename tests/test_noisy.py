@@ -90,7 +90,7 @@ def test_a_merge_overrules_at_most_a_tolerance_share_of_its_pairs():
 @pytest.mark.parametrize("seed", [4, 6, 9])
 def test_recovers_the_target_under_ten_percent_label_noise(seed):
     """Every word up to length 5 over two symbols, five times each, 10% of the labels flipped:
-    edsm_noisy identifies the target (measured while writing: 8 of seeds 0-9, these among them);
+    edsm_noisy identifies the target (measured while writing: 9 of seeds 0-9, these among them);
     with tolerance 0 it overrules only the traces labelled both ways."""
     target = minimize(random_dfa(np.random.default_rng(seed), 4, AB))
     words = [w for n in range(6) for w in itertools.product([1, 2], repeat=n)] * 5

@@ -5,8 +5,9 @@ block of merged nodes accepts iff it holds more positive than negative labels, a
 rarer label, ``min(P, N)``. A merge (a blue state folded into a red one, as in
 :func:`~rbil_jax.automata.passive.edsm`) pairs blocks; it is allowed iff
 
-1. it overrules at most ``tolerance`` times as many labels as it folds pairs of labelled
-   blocks (the merge's share of conflicts is bounded);
+1. the labels it overrules are not significantly more than a ``tolerance`` share of the pairs
+   of labelled blocks it folds: at most :func:`merge_allowance`, the ``1 - alpha`` quantile of
+   ``Binomial(pairs, tolerance)`` (``floor(tolerance * pairs)`` with ``alpha=None``);
 2. no pair of labelled blocks it folds together differs significantly in its share of positive
    labels: Alergia's Hoeffding test, ``|P1/n1 - P2/n2| <= sqrt(ln(2/alpha) / 2) *
    (1/sqrt(n1) + 1/sqrt(n2))`` (Carrasco & Oncina 1994, on acceptance frequencies): a single
@@ -25,12 +26,27 @@ on conflict-free data); a blue state with no allowed merge is promoted first, as
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
 import numpy as np
 
 from rbil_jax.automata.passive import APTA
+
+
+@functools.lru_cache(maxsize=4096)
+def merge_allowance(pairs: int, tolerance: float, alpha: float | None) -> int:
+    """The most labels a merge that folds ``pairs`` pairs of labelled blocks may overrule: the
+    largest ``d`` with ``P[Binomial(pairs, tolerance) >= d] > alpha`` (``alpha=None``:
+    ``floor(tolerance * pairs)``)."""
+    if tolerance <= 0.0 or pairs <= 0:
+        return 0
+    if alpha is None:
+        return int(math.floor(tolerance * pairs + 1e-9))
+    from scipy.stats import binom
+
+    return int(binom.isf(alpha, pairs, tolerance))
 
 
 class CountMerger:
@@ -149,8 +165,9 @@ def edsm_noisy(
       apta: an APTA with counts.
       tolerance: the tolerated share of overruled labels, per merge and in all, in
         ``[0, 1)``.
-      alpha: the Hoeffding test's level, in ``(0, 1)``, or ``None`` for no test (only the
-        bound): larger values refuse more merges.
+      alpha: the level of the merge's two tests (the binomial allowance and Hoeffding's), in
+        ``(0, 1)``; larger values refuse more merges. ``None``: no Hoeffding test and a plain
+        ``floor(tolerance * pairs)`` allowance.
 
     Returns:
       ``(int32[n, m] with -1 undefined, bool[n], info)``; info: ``cost`` (labels the
@@ -185,7 +202,7 @@ def edsm_noisy(
                 attempts += 1
                 evidence, added = mg.merge(r, b, i)
                 allowed = (mg.overruled <= cap and not mg.significant
-                           and added <= tolerance * mg.pairs)
+                           and added <= merge_allowance(mg.pairs, tolerance, alpha))
                 mg.undo()
                 if allowed:
                     ok = True
