@@ -278,3 +278,13 @@ def test_infeasible_noise_bounds_raise_runtime_errors():
                            sample_traces(target, 100, 8, seed=0).negative), conflicts="keep")
     with pytest.raises(RuntimeError, match="at most 1 states"):
         learn_dfa(clean, "maxsat", noise=0.0, max_states=1)
+
+
+def test_options_are_checked_even_when_there_is_nothing_to_learn():
+    empty = TraceSet(AB, [[]], [[]], conflicts="keep")
+    with pytest.raises(ValueError, match="noise must be"):
+        learn_dfa(empty, "maxsat", noise=2)
+    with pytest.raises(ValueError, match="tolerance must be"):
+        learn_dfa(empty, "edsm_noisy", tolerance=2)
+    dfa, info = learn_dfa(empty, "maxsat", return_info=True)
+    assert dfa.n_states == 1 and info["n_overruled"] == 1

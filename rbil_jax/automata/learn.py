@@ -416,9 +416,14 @@ def _learn_noisy(
     soft negatives, the traces' own labels are hard; the size criterion (``noise`` or MDL)
     counts the walks the DFA accepts (``info["walks_accepted"]``).
     """
-    from rbil_jax.automata.maxsat import maxsat_identify
-    from rbil_jax.automata.noisy import edsm_noisy
+    from rbil_jax.automata.maxsat import _check_search_args, maxsat_identify
+    from rbil_jax.automata.noisy import check_merge_args, edsm_noisy
 
+    if algorithm == "edsm_noisy":
+        check_merge_args(options.get("tolerance", 0.1), options.get("alpha", 0.05))
+    if algorithm == "maxsat":
+        _check_search_args(options.get("noise"), options.get("max_states"),
+                           options.get("time_limit"), options.get("solver", "g3"))
     t0 = time.perf_counter()
     fl, k_sym = traces.fluents, 1 << len(traces.fluents)
     words, counts = traces.words_and_counts()
@@ -441,9 +446,9 @@ def _learn_noisy(
         acc = np.array([bool(weights[:, 0].sum() > weights[:, 1].sum())])
     else:
         apta = build_apta_counts(lut[syms], lengths, weights, len(alphabet))
-        tolerance = options.get("tolerance", 0.1)
         if algorithm == "edsm_noisy":
-            table, acc, extra = edsm_noisy(apta, tolerance, options.get("alpha", 0.05))
+            table, acc, extra = edsm_noisy(apta, options.get("tolerance", 0.1),
+                                           options.get("alpha", 0.05))
         else:
             noise = options.get("noise")
 

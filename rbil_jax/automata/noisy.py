@@ -156,6 +156,15 @@ def _number_in(x: Any, lo: float, hi: float, closed_low: bool) -> bool:
     return (lo <= x if closed_low else lo < x) and x < hi
 
 
+def check_merge_args(tolerance: Any, alpha: Any) -> None:
+    """Raises ValueError unless ``tolerance`` is in ``[0, 1)`` and ``alpha`` None or in
+    ``(0, 1)``."""
+    if not _number_in(tolerance, 0.0, 1.0, closed_low=True):
+        raise ValueError(f"tolerance must be in [0, 1), got {tolerance!r}")
+    if alpha is not None and not _number_in(alpha, 0.0, 1.0, closed_low=False):
+        raise ValueError(f"alpha must be None or in (0, 1), got {alpha!r}")
+
+
 def edsm_noisy(
     apta: APTA, tolerance: float = 0.1, alpha: float = 0.05
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -179,10 +188,7 @@ def edsm_noisy(
     """
     if apta.counts is None:
         raise ValueError("edsm_noisy needs an APTA with counts (build_apta_counts)")
-    if not _number_in(tolerance, 0.0, 1.0, closed_low=True):
-        raise ValueError(f"tolerance must be in [0, 1), got {tolerance!r}")
-    if alpha is not None and not _number_in(alpha, 0.0, 1.0, closed_low=False):
-        raise ValueError(f"alpha must be None or in (0, 1), got {alpha!r}")
+    check_merge_args(tolerance, alpha)
     mg = CountMerger(apta)
     if alpha is not None:
         mg.hoeffding = math.sqrt(0.5 * math.log(2.0 / alpha))
