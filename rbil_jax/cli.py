@@ -101,6 +101,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     _import_modules(args.imports)
     options = {"seed": args.seed, "quick": args.quick}
+    for name in ("label_noise", "fluent_noise"):
+        if getattr(args, name):
+            options[name] = getattr(args, name)
     for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
@@ -153,23 +156,42 @@ def _import_modules(names: list[str] | None) -> None:
 def cmd_learn(args: argparse.Namespace) -> int:
     import json
 
+    from rbil_jax.automata.confidence import dfa_confidence
     from rbil_jax.automata.learn import learn_dfa
     from rbil_jax.automata.traces import TraceSet
 
+    opts = {"oracle": args.oracle, "passive": args.passive} if args.algorithm == "lstar" else {}
     try:
         traces = TraceSet.load(args.traces)
-        dfa, info = learn_dfa(
-            traces, algorithm=args.algorithm, oracle=args.oracle, passive=args.passive,
-            return_info=True,
-        )
+        dfa, info = learn_dfa(traces, algorithm=args.algorithm, return_info=True, **opts)
+        conf = None if args.no_confidence else dfa_confidence(
+            traces, args.algorithm, seed=args.seed, folds=args.folds,
+            resamples=args.resamples, **opts)
     except ValueError as e:
         raise UsageError(str(e)) from e
     _print_dfa(dfa)
-    print(json.dumps({k: v for k, v in info.items() if not isinstance(v, dict)}, default=str))
+    shown = {k: v for k, v in info.items() if not isinstance(v, dict | list)}
+    print(json.dumps(shown, default=str))
+    if conf is not None:
+        _print_confidence(conf, traces.fluents)
     if args.out:
         dfa.to_json(args.out, indent=2)
         print(f"wrote {args.out}")
     return 0
+
+
+def _print_confidence(conf: dict, fluents: Sequence[str]) -> None:
+    """The confidence figures of ``rbil learn``, for people."""
+    cv = conf["cv_accuracy"]
+    stab = conf["stability"]
+    print(f"confidence ({conf['algorithm']}, seed {conf['seed']}): cross-validated accuracy "
+          f"{'-' if cv is None else f'{cv:.3f}'}, {conf['n_overruled']} of "
+          f"{conf['n_traces']} traces overruled, bootstrap stability "
+          f"{'-' if stab is None else f'{stab:.2f}'} ({conf['n_distinct_dfas']} distinct DFAs)")
+    for d in conf["disagreements"]:
+        word = ", ".join("+".join(step) or "{}" for step in d["trace"])
+        print(f"  resampled DFAs disagree on [{word}]: the learned DFA says "
+              f"{'accept' if d['reference'] else 'reject'} (collect more data there)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -224,6 +246,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
+    r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
+                   help="flip each collected trace's label with this probability (learn with "
+                   "--algorithm maxsat or edsm_noisy)")
+    r.add_argument("--fluent-noise", dest="fluent_noise", type=float, default=0.0,
+                   help="flip each collected fluent bit per step with this probability")
     r.add_argument("--quick", action="store_true", help="tiny budgets (smoke runs)")
     r.add_argument("--resume", action="store_true", help="continue the run in --out")
     r.add_argument("--traces", help="learn from this TraceSet JSON instead of an expert")
@@ -236,6 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
     le.add_argument("--oracle", choices=ORACLES, default="open")
     le.add_argument("--passive", choices=PASSIVE, default="rpni")
     le.add_argument("--out", help="write the learned DFA JSON here")
+    le.add_argument("--seed", type=int, default=0, help="the confidence figures' seed")
+    le.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
+    le.add_argument("--resamples", type=int, default=10,
+                    help="bootstrap resamples for the stability (default 10)")
+    le.add_argument("--no-confidence", action="store_true",
+                    help="skip the confidence figures (cross-validation, bootstrap)")
     le.set_defaults(func=cmd_learn)
 
     c = sub.add_parser("compile", help="compile an LTLf/LDLf formula to a minimal DFA")

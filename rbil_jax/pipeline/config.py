@@ -8,7 +8,7 @@ import hashlib
 import json
 from typing import Any
 
-from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
+from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE
 from rbil_jax.bolt import SHAPING_MODES
 from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
@@ -41,6 +41,13 @@ class ImitationConfig:
       seed: the run's seed (expert, traces, learner and evaluation keys derive from it).
       algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
       prefixes: label every prefix of each episode too.
+      label_noise: flip each collected trace's label with this probability (experiments with
+        imperfect demonstrations: learn with a noise-tolerant ``algorithm``, ``"maxsat"`` or
+        ``"edsm_noisy"``); fluent_noise: flip each fluent bit of each collected step with this
+        probability (the labels stay the true episodes').
+      confidence: store the learned DFA's confidence figures in the report
+        (:func:`rbil_jax.automata.confidence.dfa_confidence`: cross-validated accuracy,
+        bootstrap stability, the words resampled DFAs disagree on).
       n_episodes: expert episodes collected for traces.
       epsilon: share of random actions in the expert's episodes.
       random_share: share of episodes played by a uniformly random policy.
@@ -92,6 +99,9 @@ class ImitationConfig:
     oracle: str | None = None
     passive: str = "rpni"
     prefixes: bool = True
+    label_noise: float = 0.0
+    fluent_noise: float = 0.0
+    confidence: bool = True
     n_episodes: int = 2000
     epsilon: float = 0.3
     random_share: float = 0.2
@@ -137,7 +147,12 @@ class ImitationConfig:
         for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("epsilon", "random_share", "target_success", "patience"):
+        if (self.label_noise or self.fluent_noise) and self.algorithm not in NOISY:
+            raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
+                             f"noise-tolerant algorithm ({', '.join(NOISY)}), not "
+                             f"{self.algorithm!r}")
+        for name in ("epsilon", "random_share", "target_success", "patience", "label_noise",
+                     "fluent_noise"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 

@@ -166,7 +166,8 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     """Stage 2: ``cfg.n_episodes`` expert episodes, a ``cfg.epsilon`` share of random actions
     (the last ``cfg.random_share`` of the episodes fully random), each stopped as
     ``cfg.trace_stop`` says, projected onto the fluents (empty steps dropped) and labelled by
-    the true DFA."""
+    the true DFA; with ``cfg.fluent_noise`` the stored steps' fluents are flipped (the labels
+    stay the true episodes'), with ``cfg.label_noise`` the labels."""
     n = int(cfg.n_episodes)
     n_random = int(round(cfg.random_share * n))
     eps = np.full(n, cfg.epsilon, np.float32)
@@ -175,11 +176,30 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     act = ro.explore(expert.actor(False), eps, n_actions)
     cenv = trace_env(expert.base_env, true_dfa, cfg, expert.config.gamma)
     episodes = ro.rollout(cenv, expert.params, act, key, n)
-    traces = _label(episodes, true_dfa, cenv.fluent_names, cfg.prefixes)
     whole = _label(episodes, true_dfa, cenv.fluent_names, False)
+    traces = _noisy_traces(cfg, episodes, true_dfa, cenv.fluent_names)
     stats = {"episodes": n, "random_episodes": n_random,
              "episode_success_rate": len(whole.positive) / n, **traces.summary()}
     return Traces(traces, stats, episodes)
+
+
+def _noisy_traces(cfg: ImitationConfig, episodes: ro.Episodes, dfa: DFA,
+                  names: tuple[str, ...]) -> TraceSet:
+    """The labelled traces of ``episodes``, with the config's fluent and label noise."""
+    from rbil_jax.automata.traces import flip_fluents, flip_labels
+
+    if not (cfg.fluent_noise or cfg.label_noise):
+        return _label(episodes, dfa, names, cfg.prefixes)
+    observed = None
+    if cfg.fluent_noise:
+        observed = flip_fluents(episodes.fluents, cfg.fluent_noise, seed=cfg.seed + 1000,
+                                lengths=episodes.lengths)
+    traces = TraceSet.from_episodes(episodes.fluents, dfa, names, prefixes=cfg.prefixes,
+                                    drop_empty=True, lengths=episodes.lengths,
+                                    observed=observed, conflicts="keep")
+    if cfg.label_noise:
+        traces = flip_labels(traces, cfg.label_noise, seed=cfg.seed + 2000)
+    return traces
 
 
 def _label(episodes: ro.Episodes, dfa: DFA, names: tuple[str, ...], prefixes: bool) -> TraceSet:
@@ -191,9 +211,26 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
     """Stage 3: the bolt's DFA learned from the labelled traces."""
     from rbil_jax.automata.learn import learn_dfa
 
-    dfa, info = learn_dfa(traces, algorithm=cfg.algorithm, oracle=cfg.oracle,
-                          passive=cfg.passive, return_info=True)
+    dfa, info = learn_dfa(traces, **learner_options(cfg), return_info=True)
     return Learned(dfa, info)
+
+
+def learner_options(cfg: ImitationConfig) -> dict[str, Any]:
+    """The :func:`rbil_jax.learn_dfa` options of the config's DFA learner."""
+    if cfg.algorithm == "lstar":
+        return {"algorithm": "lstar", "oracle": cfg.oracle, "passive": cfg.passive}
+    return {"algorithm": cfg.algorithm}
+
+
+def confidence(cfg: ImitationConfig, traces: TraceSet) -> dict[str, Any]:
+    """The learned DFA's confidence figures (:func:`rbil_jax.automata.confidence
+    .dfa_confidence` with the config's learner and seed; 3 folds and 5 bootstrap resamples,
+    so that it costs about eight times the learning), for the report."""
+    from rbil_jax.automata.confidence import dfa_confidence
+
+    opts = learner_options(cfg)
+    return dfa_confidence(traces, opts.pop("algorithm"), seed=cfg.seed, folds=3, resamples=5,
+                          **opts)
 
 
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
@@ -210,7 +247,9 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
               key: jax.Array) -> dict[str, Any]:
     """The learned DFA against the true one: equivalence (over all symbols, over those the
     game produces, and up to the first acceptance, where the learner's bolt ends an episode)
-    and the held-out accuracy on random variant-B play. The report's ``dfa`` entry."""
+    and the held-out accuracy on random variant-B play; with ``cfg.confidence`` and traces,
+    the confidence figures a user can read without the true DFA (:func:`confidence`). The
+    report's ``dfa`` entry."""
     from rbil_jax.automata.learn import dfa_report
 
     held = heldout_traces(cfg, true_dfa, key)
@@ -229,6 +268,8 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
         "equivalent_until_accept": bool(eq_stop),
         "counterexample_until_accept": _word(cex_stop),
         "heldout_accuracy": rep["accuracy"], "heldout_bcr": rep["bcr"],
+        "confidence": confidence(cfg, traces) if cfg.confidence and traces is not None
+        else None,
         "report": rep, "info": learned.info,
     }
 
