@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.passive import APTA
+from rbil_jax.automata.passive import APTA, blue_fringe
 
 
 @functools.lru_cache(maxsize=4096)
@@ -194,38 +194,14 @@ def edsm_noisy(
         mg.hoeffding = math.sqrt(0.5 * math.log(2.0 / alpha))
     irreducible = mg.overruled
     cap = irreducible + int(np.floor(tolerance * int(apta.counts.sum()) + 1e-9))
-    red, red_set = [0], {0}
-    attempts = merges = 0
-    while True:
-        blue = mg.blues(red, red_set)
-        if not blue:
-            break
-        best: tuple[int, int, int, tuple[int, int]] | None = None
-        promote = None
-        for b, i in sorted(blue.items(), key=lambda bi: mg.rep[bi[0]]):
-            ok = False
-            for r in red:
-                attempts += 1
-                evidence, added = mg.merge(r, b, i)
-                allowed = (mg.overruled <= cap and not mg.significant
-                           and added <= merge_allowance(mg.pairs, tolerance, alpha))
-                mg.undo()
-                if allowed:
-                    ok = True
-                    score = evidence
-                    if best is None or score > best[0]:
-                        best = (score, r, b, i)
-            if not ok:
-                promote = b
-                break
-        if promote is not None:
-            red.append(promote)
-            red_set.add(promote)
-            continue
-        assert best is not None
-        mg.merge(best[1], best[2], best[3])
-        mg.log.clear()
-        merges += 1
+    def score(r: int, b: int, i: int) -> Any:
+        evidence, added = mg.merge(r, b, i)
+        allowed = (mg.overruled <= cap and not mg.significant
+                   and added <= merge_allowance(mg.pairs, tolerance, alpha))
+        mg.undo()
+        return evidence if allowed else None
+
+    red, attempts, merges = blue_fringe(mg, score, mg.log.clear)
     table, acc = mg.result(red)
     info = {
         "cost": int(mg.overruled),

@@ -22,7 +22,7 @@ red state, in place, with an undo log; a failed or trial merge is undone, never 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -330,24 +330,34 @@ def rpni(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     return table, acc, {"merge_attempts": attempts, "apta_nodes": apta.n_nodes}
 
 
-def edsm(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """Blue-fringe EDSM. Returns ``(int32[n, m] with -1 undefined, bool[n], info)``."""
-    mg = _Merger(apta)
+def blue_fringe(
+    mg: Any, score: Callable[[int, int, int], float | None], commit: Callable[[], None]
+) -> tuple[list[int], int, int]:
+    """The blue-fringe loop of EDSM over a merger ``mg`` (``blues``, ``merge``, ``rep``).
+
+    Blue blocks in shortlex order of their words; for each, every red block is tried with
+    ``score(red, blue, symbol)`` (tries the merge, leaves the merger as it was, returns the
+    merge's score or ``None`` when the merge is not allowed). A blue block no red one may take
+    is promoted to red; when every blue block has a merge, the best-scoring one is done and
+    ``commit()`` keeps it.
+
+    Returns:
+      ``(red blocks, merge attempts, merges)``.
+    """
     red, red_set = [0], {0}
-    attempts = 0
+    attempts = merges = 0
     while True:
         blue = mg.blues(red, red_set)
         if not blue:
-            break
-        best: tuple[int, int, int, int] | None = None
+            return red, attempts, merges
+        best: tuple[float, int, int, int] | None = None
         promote = None
         for b, i in sorted(blue.items(), key=lambda bi: mg.rep[bi[0]]):
             ok = False
             for r in red:
                 attempts += 1
-                s = mg.merge(r, b, i)
-                if s >= 0:
-                    mg.undo()
+                s = score(r, b, i)
+                if s is not None:
                     ok = True
                     if best is None or s > best[0]:
                         best = (s, r, b, i)
@@ -360,7 +370,22 @@ def edsm(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
             continue
         assert best is not None
         mg.merge(best[1], best[2], best[3])
-        mg.commit()
+        commit()
+        merges += 1
+
+
+def edsm(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Blue-fringe EDSM. Returns ``(int32[n, m] with -1 undefined, bool[n], info)``."""
+    mg = _Merger(apta)
+
+    def score(r: int, b: int, i: int) -> float | None:
+        s = mg.merge(r, b, i)  # a failed merge rolls itself back
+        if s < 0:
+            return None
+        mg.undo()
+        return s
+
+    red, attempts, _ = blue_fringe(mg, score, mg.commit)
     table, acc = mg.result(red)
     return table, acc, {"merge_attempts": attempts, "apta_nodes": apta.n_nodes}
 

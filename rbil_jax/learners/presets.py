@@ -6,9 +6,12 @@ variant-B pieces (per-DFA-state heads, the uniform term), figures in ``benchmark
 ``total_timesteps`` is a maximum: the pipeline stops earlier once training success stops
 rising (:class:`rbil_jax.pipeline.training.Budget`), so one preset serves every task of a
 game's family.
-The variant-B learners (turning robots, a ball) need both pieces; breakout-ball also needs
-precise aiming (a small entropy bonus and uniform term, a polishing phase) and a novelty bonus
-to find its longest plans.
+
+The variant-B learners (turning robots, a ball) need both pieces, and so do the grid experts
+on the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: with one
+shared head the expert learns never to beep); breakout-ball also needs precise aiming (a
+small entropy bonus and uniform term, a polishing phase) and a novelty bonus to find its
+longest plans.
 """
 
 from __future__ import annotations
@@ -30,10 +33,12 @@ def _grid(**kw: Any) -> PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_WIDE),
+    "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_HEADS,
+                             uniform_coef=0.03),
     "sapientino-diff": _grid(total_timesteps=8_000_000, ent_coef=0.05, network=_HEADS,
                              uniform_coef=0.03),
-    "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_WIDE),
+    "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_HEADS,
+                                uniform_coef=0.03),
     "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
                             uniform_coef=0.03),
     "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_WIDE),
