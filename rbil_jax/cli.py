@@ -5,8 +5,10 @@ Subcommands:
 - ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
   [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
   --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
-  [--traces FILE] [--dfa FILE] [--import MODULE]``: the whole imitation pipeline
-  (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that registers games first;
+  [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
+  the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that
+  registers games first; progress bars on a terminal, plain lines otherwise, nothing with
+  ``--quiet``; ``--log`` also logs to TensorBoard, wandb (offline) or CSV in the run folder;
 - ``rbil learn TRACES.json [--algorithm ...] [--oracle ...] [--passive ...] [--out FILE]``:
   learn a DFA from a trace file;
 - ``rbil compile FORMULA --fluents a,b,c [--ldlf] [--dot FILE] [--json FILE] [--trace T]``;
@@ -96,6 +98,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rbil_jax.automata.dfa import DFA
     from rbil_jax.automata.traces import TraceSet
     from rbil_jax.pipeline import ImitationConfig, imitate
+    from rbil_jax.pipeline.display import display_for
+    from rbil_jax.pipeline.loggers import make_loggers
     from rbil_jax.pipeline.run import check_resume
     from rbil_jax.pipeline.stages import check_fluents, true_task
 
@@ -126,10 +130,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             check_fluents("DFA", dfa.fluents, true_dfa.fluents)
         if out.exists():
             check_resume(out, cfg, args.resume)
+        loggers = make_loggers(args.log, out, config=cfg.to_dict())
     except ValueError as e:
         raise UsageError(str(e)) from e
-    imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
-            learned_dfa=dfa)
+    imitate(cfg, out_dir=out, resume=args.resume, progress=display_for(args.quiet),
+            traces=traces, learned_dfa=dfa, loggers=loggers)
     print(f"wrote {out}/report.json")
     return 0
 
@@ -223,6 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="continue the run in --out")
     r.add_argument("--traces", help="learn from this TraceSet JSON instead of an expert")
     r.add_argument("--dfa", help="train the learner with this DFA JSON as the bolt")
+    r.add_argument("--log", action="append", metavar="NAME",
+                   help="also log to tensorboard, wandb (offline) or csv, in the run folder; "
+                   "repeatable or comma-separated (tensorboard, wandb: pip install -e "
+                   "\".[log]\")")
+    r.add_argument("-q", "--quiet", action="store_true",
+                   help="print nothing but errors and the final 'wrote' line")
     r.set_defaults(func=cmd_run)
 
     le = sub.add_parser("learn", help="learn a DFA from a TraceSet JSON file")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,7 +21,11 @@ from rbil_jax.io import strict
 
 
 class Display(Protocol):
-    """Shows progress: a stage starts, advances (env steps done of ``total``), lines."""
+    """Shows progress: a stage starts, advances (env steps done of ``total``), lines.
+
+    A display may also have ``summary(rows)``, the run's summary as ``(name, value)`` rows
+    (:func:`~rbil_jax.pipeline.artifacts.summary_rows`); one without it gets the summary as a
+    note of plain text."""
 
     def start(self, stage: str, text: str, total: int | None) -> None: ...
 
@@ -55,6 +60,9 @@ class Silent:
     def note(self, text: str) -> None:
         pass
 
+    def summary(self, rows: Sequence[tuple[str, str]]) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
@@ -78,8 +86,20 @@ class Lines:
     def note(self, text: str) -> None:
         self.say(f"[rbil]   {text}" if not text.startswith("\n") else text)
 
+    def summary(self, rows: Sequence[tuple[str, str]]) -> None:
+        self.say("\n" + summary_text(rows))
+
     def close(self) -> None:
         pass
+
+
+def summary_text(rows: Sequence[tuple[str, str]]) -> str:
+    """The summary rows as plain text, framed by ``=`` lines."""
+    width = max((len(k) for k, _ in rows), default=0)
+    lines = ["", "=" * (width + 40)]
+    lines += [f"{k.ljust(width)}  {v}" for k, v in rows]
+    lines.append("=" * (width + 40))
+    return "\n".join(lines)
 
 
 def _fmt(v: Any) -> str:
@@ -123,9 +143,13 @@ class Monitor:
       loggers: receive the figures (see :class:`Logger`).
     """
 
+    clock = staticmethod(time.perf_counter)  # the wall clock of ``steps_per_s``
+
     def __init__(self, display: Display | None = None, loggers: Sequence[Logger] = ()):
         self.display = display or Silent()
         self.loggers = list(loggers)
+        self._since = self.clock()  # when the current stage started
+        self._marks: dict[str, tuple[float, int]] = {}  # stage -> (time, env steps) so far
 
     @classmethod
     def of(cls, progress: Any, loggers: Sequence[Logger] = ()) -> Monitor:
@@ -143,6 +167,8 @@ class Monitor:
 
     def stage(self, stage: str, text: str, total: int | None = None) -> None:
         """A stage starts; ``total``: the env steps it will take at most (for a bar)."""
+        self._since = self.clock()
+        self._marks.pop(stage, None)
         self.display.start(stage, text, total)
 
     def advance(self, done: int, **figures: float) -> None:
@@ -153,22 +179,51 @@ class Monitor:
 
     def metrics(self, stage: str, rows: dict[str, np.ndarray]) -> None:
         """Per-update training metrics of ``stage`` (arrays, one row per update; the step of a
-        row is its ``env_steps``) to every logger."""
+        row is its ``env_steps``) to every logger, each row with ``steps_per_s`` added where
+        absent: the wall-clock env steps per second over the rows of this call (a chunk of
+        updates; the first chunk of a stage includes its compilation)."""
         if not self.loggers or not rows:
             return
         steps = np.asarray(rows["env_steps"])
+        rate = self._rate(stage, steps)
         for i, step in enumerate(steps):
             values = {k: float(np.asarray(v)[i]) for k, v in rows.items()}
+            values.setdefault("steps_per_s", rate)
             for lg in self.loggers:
                 lg.metrics(stage, int(step), values)
+
+    def _rate(self, stage: str, steps: np.ndarray) -> float:
+        """Env steps per second since the stage's previous rows (or its start)."""
+        now = self.clock()
+        if stage in self._marks:
+            t0, s0 = self._marks[stage]
+        else:  # the steps before these rows: one update's worth before the first
+            delta = steps[1] - steps[0] if len(steps) > 1 else steps[0]
+            t0, s0 = self._since, max(0, int(steps[0] - delta))
+        self._marks[stage] = (now, int(steps[-1]))
+        return float((int(steps[-1]) - s0) / max(now - t0, 1e-9))
 
     def figures(self, stage: str, values: dict[str, Any]) -> None:
         for lg in self.loggers:
             lg.figures(stage, values)
 
     def image(self, name: str, png: bytes) -> None:
+        """A picture (PNG bytes, e.g. :func:`~rbil_jax.pipeline.artifacts.dfa_png`) to every
+        logger."""
         for lg in self.loggers:
             lg.image(name, png)
+
+    def summary(self, report: Any) -> None:
+        """The run's summary (:func:`~rbil_jax.pipeline.artifacts.summary_rows` of ``report``)
+        to the display: its ``summary`` where it has one, else a note of plain text."""
+        from rbil_jax.pipeline.artifacts import summary_rows
+
+        rows = summary_rows(report)
+        show = getattr(self.display, "summary", None)
+        if show is not None:
+            show(rows)
+        else:
+            self.display.note("\n" + summary_text(rows))
 
     def close(self) -> None:
         self.display.close()
