@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import math
+import os
 import struct
 import time
 
@@ -229,10 +230,14 @@ FIGURES = {"success_rate": 0.90625, "n_states": 4, "equivalent": False, "algorit
            "counterexample": None, "mean_steps": float("nan")}
 
 
-def test_loggers_write_what_they_receive(tmp_path):
+def test_loggers_write_what_they_receive(tmp_path, monkeypatch):
+    """Each logger's files hold the metrics, figures and picture it was sent; wandb stays
+    offline even where the environment asks for online, and leaves the environment as it
+    was."""
     from rbil_jax.automata.logic import compile_ltlf
     from rbil_jax.pipeline.artifacts import dfa_png
 
+    monkeypatch.setenv("WANDB_MODE", "online")
     png = dfa_png(compile_ltlf("F(a & F b)", ("a", "b")))
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     m = Monitor(Silent(), lg.make_loggers(["tensorboard,csv", "wandb"], tmp_path))
@@ -243,6 +248,7 @@ def test_loggers_write_what_they_receive(tmp_path):
     m.figures("expert", FIGURES)
     m.image("learned_dfa", png)
     m.close()
+    assert os.environ["WANDB_MODE"] == "online"
     want = {k: v for k, v in FIGURES.items() if v is not None and not
             (isinstance(v, float) and math.isnan(v))}
 

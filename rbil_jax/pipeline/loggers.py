@@ -18,6 +18,7 @@ logger opens its writer on the first figure it receives, so an unused logger wri
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
 import io
@@ -133,13 +134,14 @@ class WandbLogger:
         if self._run is None:
             wandb = _need("wandb")
             self.dir.mkdir(parents=True, exist_ok=True)
-            os.environ["WANDB_MODE"] = "offline"  # never the network, whatever else is set
-            os.environ.setdefault("WANDB_SILENT", "true")
             settings = wandb.Settings(mode="offline", console="off", silent=True,
                                       x_disable_stats=True, save_code=False, disable_git=True)
-            self._run = wandb.init(dir=str(self.dir), project=self.project, name=self.name,
-                                   config=self.config, mode="offline", settings=settings,
-                                   reinit="create_new")
+            # offline whatever the environment says (WANDB_MODE=online included), while the
+            # run and wandb's service start; the caller's environment is restored after
+            with _environ(WANDB_MODE="offline", WANDB_SILENT="true", WANDB_DIR=str(self.dir)):
+                self._run = wandb.init(dir=str(self.dir), project=self.project,
+                                       name=self.name, config=self.config, mode="offline",
+                                       settings=settings, reinit="create_new")
         return self._run
 
     def metrics(self, stage: str, step: int, values: dict[str, float]) -> None:
@@ -166,6 +168,21 @@ class WandbLogger:
         if self._run is not None:
             self._run.finish()
             self._run = None
+
+
+@contextlib.contextmanager
+def _environ(**values: str):
+    """Environment variables set to ``values`` inside the block, restored after."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class CsvLogger:
