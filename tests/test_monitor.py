@@ -281,6 +281,38 @@ def test_loggers_write_what_they_receive(tmp_path, monkeypatch):
     assert (tmp_path / "csv" / "learned_dfa.png").read_bytes() == png
 
 
+def test_a_resumed_csv_log_appends_under_the_same_columns(tmp_path):
+    first = lg.CsvLogger(tmp_path)
+    first.metrics("learner", 512, {"goal_success": 0.5, "entropy": 1.0})
+    first.close()
+    again = lg.CsvLogger(tmp_path)  # a resumed run: another order, one key more
+    again.metrics("learner", 1024, {"entropy": 0.75, "goal_success": float("nan"), "new": 2.0})
+    again.close()
+    rows = read_csv(tmp_path / "learner.csv")
+    assert rows == [{"step": "512", "goal_success": "0.5", "entropy": "1.0"},
+                    {"step": "1024", "goal_success": "", "entropy": "0.75"}]
+
+
+def test_the_dfa_picture_draws_every_edge_of_the_dot_text():
+    """The matplotlib drawing (used where Graphviz is missing): a circle per state, two per
+    accepting one, and one label per edge that :meth:`DFA.to_dot` draws."""
+    from matplotlib.patches import Circle
+
+    from rbil_jax.automata.logic import compile_ltlf
+    from rbil_jax.pipeline.artifacts import dfa_figure
+
+    dfa = compile_ltlf("F(a & X F b) & G !c", ("a", "b", "c"))
+    fig = dfa_figure(dfa)
+    ax = fig.axes[0]
+    dot = dfa.to_dot()
+    edges = [ln for ln in dot.splitlines() if "->" in ln and "__start" not in ln]
+    labels = [t.get_text() for t in ax.texts if not t.get_text().isdigit()]
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    assert len(circles) == dfa.n_states + int(np.sum(dfa.accepting))
+    assert sorted(labels) == sorted(json.loads(ln.split("label=", 1)[1].rstrip("];"))
+                                    for ln in edges)
+
+
 def test_unknown_logger_names_the_choices(tmp_path, capsys, monkeypatch):
     with pytest.raises(ValueError, match="unknown logger 'mlflow'; choose from tensorboard, "
                                          "wandb, csv"):
@@ -372,9 +404,21 @@ def test_every_logger_gets_the_figures_of_report_json(tmp_path):
     cfg = resolve_config("sapientino", {"quick": True})
     _, true_dfa = true_task(cfg)
     out = tmp_path / "run"
-    imitate(cfg, out_dir=out, learned_dfa=true_dfa, artifacts=False,
-            loggers=lg.make_loggers(lg.LOGGERS, out))
+    report = imitate(cfg, out_dir=out, learned_dfa=true_dfa, artifacts=False,
+                     loggers=lg.make_loggers(lg.LOGGERS, out))
     check_report_figures(out)
+
+    # the run's summary: the same plain text as artifacts.summary, or the same rows as a table
+    from rbil_jax.pipeline.artifacts import summary, summary_rows
+
+    lines = []
+    Monitor(Lines(lines.append)).summary(report)
+    assert lines == ["\n" + summary(report)]
+    console = Console(file=io.StringIO(), record=True, width=200)
+    Monitor(Bars(console)).summary(report)
+    text = console.export_text()
+    for k, v in summary_rows(report):
+        assert f"│ {k}" in text and v in text, k
 
 
 @pytest.mark.slow
