@@ -7,8 +7,8 @@ variant-B pieces (per-DFA-state heads, the uniform term), figures in ``benchmark
 rising (:class:`rbil_jax.pipeline.training.Budget`), so one preset serves every task of a
 game's family.
 
-The variant-B learners (turning robots, a ball) need both pieces, and so do the grid experts
-on the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: with one
+The variant-B learners (turning robots, a ball) need both pieces, and so do the experts on
+the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: with one
 shared head the expert learns never to beep); breakout-ball also needs precise aiming (a
 small entropy bonus and uniform term, a polishing phase) and a novelty bonus to find its
 longest plans.
@@ -23,7 +23,6 @@ from rbil_jax.learners.networks import Network
 from rbil_jax.learners.novelty import Novelty
 from rbil_jax.learners.ppo import Polish, PPOConfig
 
-_WIDE = Network(hidden_sizes=(128, 128))
 _HEADS = Network(hidden_sizes=(128, 128), dfa_heads=True)
 
 
@@ -41,7 +40,8 @@ PRESETS: dict[str, PPOConfig] = {
                                 uniform_coef=0.03),
     "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
                             uniform_coef=0.03),
-    "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_WIDE),
+    "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_HEADS,
+                              uniform_coef=0.03),
     "breakout-ball": _grid(total_timesteps=20_000_000, ent_coef=0.003, network=_HEADS,
                            uniform_coef=0.01, polish=Polish(share=0.2),
                            novelty=Novelty(coef=4.0)),
