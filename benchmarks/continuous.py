@@ -53,7 +53,7 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
         "train_wall_s": res.wall_s,
         "episodes": n, "success_sampled": sampled["success_rate"],
         "success_deterministic": det["success_rate"],
-        "mean_steps_success": sampled["mean_steps_to_success"], "gif": gif,
+        "mean_steps_to_success": sampled["mean_steps_to_success"], "gif": gif,
         "deterministic_episode": episode_fluents(env, env.default_params,
                                                  brax_actor(res, True), key),
         "curve": [(s, m.get("eval/episode_bolt_accepted")) for s, m in res.history],
@@ -85,7 +85,7 @@ def run_pipeline(smoke: bool) -> dict:
         "episodes": lr["evaluation"]["episodes"], "success_sampled": lr["success_rate"],
         "success_deterministic": lr["success_rate_greedy"],
         "success_learned_dfa": lr["success_rate_learned_dfa"],
-        "mean_steps_success": lr["evaluation"]["mean_steps_to_success"], "gif": gif.name,
+        "mean_steps_to_success": lr["evaluation"]["mean_steps_to_success"], "gif": gif.name,
         "dfa_counterexample": d["dfa"]["counterexample"],
         "deterministic_episode": lr["greedy_episode"],
         "dfa_counterexample_on_seen_symbols": d["dfa"]["counterexample_on_seen_symbols"],
@@ -111,8 +111,8 @@ def run(quick: bool, smoke: bool = False) -> dict:
 def markdown(result: dict) -> str:
     rows = [[r["run"], r["seed"], f"{r['env_steps']:,}", f"{r['train_wall_s']:.0f}",
              f"{r['success_sampled']:.3f}", f"{r['success_deterministic']:.3f}",
-             "-" if r["mean_steps_success"] != r["mean_steps_success"]
-             else f"{r['mean_steps_success']:.1f}"]
+             "-" if r["mean_steps_to_success"] is None
+             else f"{r['mean_steps_to_success']:.1f}"]
             for r in result["rows"]]
     pipe, first = result["rows"][-1], result["rows"][0]
     return "\n".join([

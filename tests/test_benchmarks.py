@@ -568,3 +568,12 @@ def test_timing_summary_and_rates():
                                   "steps_per_s_max": 8.0}
     with pytest.raises(ValueError, match="at least one"):
         common.timing_summary([])
+
+
+def test_stored_results_are_strict_json():
+    """Every stored result parses as strict JSON: no NaN or Infinity (null where undefined)."""
+    def refuse(token):
+        raise ValueError(f"non-strict JSON constant {token}")
+
+    for path in sorted(REAL.glob("*.json")):
+        json.loads(path.read_text(), parse_constant=refuse)

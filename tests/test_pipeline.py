@@ -18,11 +18,17 @@ def strip_timings(data: dict) -> dict:
     d = json.loads(json.dumps(data, default=str))
     d.pop("timings_s", None)
     d.pop("versions", None)
-    for part in ("dfa",):
-        info = (d.get(part) or {}).get("info") or {}
-        info.pop("time_s", None)
-        rep = (d.get(part) or {}).get("report") or {}
-        rep.pop("time_s", None)
+
+    def drop(node):
+        if isinstance(node, dict):
+            node.pop("time_s", None)
+            for value in node.values():
+                drop(value)
+        elif isinstance(node, list):
+            for value in node:
+                drop(value)
+
+    drop(d)
     return d
 
 
