@@ -187,6 +187,13 @@ class Labelled:
         return time >= limit
 
     def render(self, state: LabelledState, params: Any = None) -> Any:
+        """The wrapped env's picture of the state.
+
+        Raises:
+          NotImplementedError: the wrapped env has no ``render``.
+        """
+        if not hasattr(self._env, "render"):
+            raise NotImplementedError(f"{type(self._env).__name__} does not render")
         return self._env.render(state.env_state, self._params(params))
 
     @partial(jax.jit, static_argnums=(0,))

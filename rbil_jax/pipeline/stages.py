@@ -30,9 +30,11 @@ from rbil_jax.envs.base import Task
 from rbil_jax.pipeline import rollout as ro
 from rbil_jax.pipeline.config import ImitationConfig, ppo_config
 from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.monitor import Monitor
 from rbil_jax.pipeline.training import train_chunked
 
-Progress = Callable[[str], None] | None
+#: a :class:`~rbil_jax.pipeline.monitor.Monitor`, a function of lines (e.g. ``print``) or None
+Progress = Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +148,8 @@ def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
     benv = bolted(env, dfa, cfg, pcfg.gamma)
     trainer = make_train(pcfg, benv, params)
     policy, metrics, reason = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
-                                            cfg.chunk_updates, progress, role, cfg.budget)
+                                            cfg.chunk_updates, Monitor.of(progress), role,
+                                            cfg.budget)
     return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
                    lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
                    pcfg.env_steps, reason)
@@ -163,7 +166,8 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     """Stage 2: ``cfg.n_episodes`` expert episodes, a ``cfg.epsilon`` share of random actions
     (the last ``cfg.random_share`` of the episodes fully random), each stopped as
     ``cfg.trace_stop`` says, projected onto the fluents (empty steps dropped) and labelled by
-    the true DFA."""
+    the true DFA; with ``cfg.fluent_noise`` the stored steps' fluents are flipped (the labels
+    stay the true episodes'), with ``cfg.label_noise`` the labels."""
     n = int(cfg.n_episodes)
     n_random = int(round(cfg.random_share * n))
     eps = np.full(n, cfg.epsilon, np.float32)
@@ -172,11 +176,30 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     act = ro.explore(expert.actor(False), eps, n_actions)
     cenv = trace_env(expert.base_env, true_dfa, cfg, expert.config.gamma)
     episodes = ro.rollout(cenv, expert.params, act, key, n)
-    traces = _label(episodes, true_dfa, cenv.fluent_names, cfg.prefixes)
     whole = _label(episodes, true_dfa, cenv.fluent_names, False)
+    traces = _noisy_traces(cfg, episodes, true_dfa, cenv.fluent_names)
     stats = {"episodes": n, "random_episodes": n_random,
              "episode_success_rate": len(whole.positive) / n, **traces.summary()}
     return Traces(traces, stats, episodes)
+
+
+def _noisy_traces(cfg: ImitationConfig, episodes: ro.Episodes, dfa: DFA,
+                  names: tuple[str, ...]) -> TraceSet:
+    """The labelled traces of ``episodes``, with the config's fluent and label noise."""
+    from rbil_jax.automata.traces import flip_fluents, flip_labels
+
+    if not (cfg.fluent_noise or cfg.label_noise):
+        return _label(episodes, dfa, names, cfg.prefixes)
+    observed = None
+    if cfg.fluent_noise:
+        observed = flip_fluents(episodes.fluents, cfg.fluent_noise, seed=cfg.seed + 1000,
+                                lengths=episodes.lengths)
+    traces = TraceSet.from_episodes(episodes.fluents, dfa, names, prefixes=cfg.prefixes,
+                                    drop_empty=True, lengths=episodes.lengths,
+                                    observed=observed, conflicts="keep")
+    if cfg.label_noise:
+        traces = flip_labels(traces, cfg.label_noise, seed=cfg.seed + 2000)
+    return traces
 
 
 def _label(episodes: ro.Episodes, dfa: DFA, names: tuple[str, ...], prefixes: bool) -> TraceSet:
@@ -188,9 +211,26 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
     """Stage 3: the bolt's DFA learned from the labelled traces."""
     from rbil_jax.automata.learn import learn_dfa
 
-    dfa, info = learn_dfa(traces, algorithm=cfg.algorithm, oracle=cfg.oracle,
-                          passive=cfg.passive, return_info=True)
+    dfa, info = learn_dfa(traces, **learner_options(cfg), return_info=True)
     return Learned(dfa, info)
+
+
+def learner_options(cfg: ImitationConfig) -> dict[str, Any]:
+    """The :func:`rbil_jax.learn_dfa` options of the config's DFA learner."""
+    if cfg.algorithm == "lstar":
+        return {"algorithm": "lstar", "oracle": cfg.oracle, "passive": cfg.passive}
+    return {"algorithm": cfg.algorithm}
+
+
+def confidence(cfg: ImitationConfig, traces: TraceSet) -> dict[str, Any]:
+    """The learned DFA's confidence figures (:func:`rbil_jax.automata.confidence
+    .dfa_confidence` with the config's learner and seed; 3 folds and 5 bootstrap resamples,
+    so that it costs about eight times the learning), for the report."""
+    from rbil_jax.automata.confidence import dfa_confidence
+
+    opts = learner_options(cfg)
+    return dfa_confidence(traces, opts.pop("algorithm"), seed=cfg.seed, folds=3, resamples=5,
+                          **opts)
 
 
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
@@ -207,7 +247,9 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
               key: jax.Array) -> dict[str, Any]:
     """The learned DFA against the true one: equivalence (over all symbols, over those the
     game produces, and up to the first acceptance, where the learner's bolt ends an episode)
-    and the held-out accuracy on random variant-B play. The report's ``dfa`` entry."""
+    and the held-out accuracy on random variant-B play; with ``cfg.confidence`` and traces,
+    the confidence figures a user can read without the true DFA (:func:`confidence`). The
+    report's ``dfa`` entry."""
     from rbil_jax.automata.learn import dfa_report
 
     held = heldout_traces(cfg, true_dfa, key)
@@ -226,6 +268,8 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
         "equivalent_until_accept": bool(eq_stop),
         "counterexample_until_accept": _word(cex_stop),
         "heldout_accuracy": rep["accuracy"], "heldout_bcr": rep["bcr"],
+        "confidence": confidence(cfg, traces) if cfg.confidence and traces is not None
+        else None,
         "report": rep, "info": learned.info,
     }
 
@@ -262,12 +306,11 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
     overrides its entries)."""
     from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, train_continuous
 
-    say = progress or (lambda s: None)
+    monitor = Monitor.of(progress)
 
     def show(step: int, m: dict) -> None:
-        say(f"  continuous learner  steps {step:,}  accepted "
-            f"{m.get('eval/episode_bolt_accepted', float('nan')):.3f}  return "
-            f"{m.get('eval/episode_reward', float('nan')):.3f}")
+        monitor.advance(step, success=m.get("eval/episode_bolt_accepted", float("nan")),
+                        ret=m.get("eval/episode_reward", float("nan")))
 
     res = train_continuous(dfa, "smoke" if cfg.quick else "rgb", seed=cfg.seed, progress=show,
                            **cfg.learner_ppo)
@@ -278,6 +321,7 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
         "goal_success": np.asarray([m.get("eval/episode_bolt_accepted", np.nan) for _, m in hist]),
         "episode_return": np.asarray([m.get("eval/episode_reward", np.nan) for _, m in hist]),
     }
+    monitor.metrics("learner", metrics)
     return Trained("sapientino-continuous", env, res.eval_env, env.default_params, "brax_ppo",
                    res.config, res.params, metrics,
                    lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps),
