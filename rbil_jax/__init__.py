@@ -46,6 +46,7 @@ _LAZY: dict[str, str] = {
     "imitate": "rbil_jax.pipeline.run",
     "ImitationConfig": "rbil_jax.pipeline.config",
     "evaluate": "rbil_jax.pipeline.rollout",
+    "sweep": "rbil_jax.pipeline.sweep",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -147,6 +147,48 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``rbil sweep``: every input checked first (a bad one: exit code 2, nothing written)."""
+    import datetime
+    import json
+    from pathlib import Path
+
+    from rbil_jax.pipeline import sweep as sw
+
+    runtime = (args.coordinator, args.num_processes, args.process_id)
+    if any(v is not None for v in runtime):  # the runtime first: an --import may compute
+        if args.out is None:
+            raise UsageError("a multi-process sweep needs --out (the same folder on every "
+                             "process)")
+        try:
+            sw.check_runtime(*runtime)
+        except ValueError as e:
+            raise UsageError(str(e)) from e
+        sw.start_runtime(*runtime)
+    _import_modules(args.imports)
+    try:
+        try:
+            config = json.loads(args.config) if args.config is not None else {}
+        except json.JSONDecodeError as e:
+            raise ValueError(f"--config is not valid JSON: {e}") from e
+        if not isinstance(config, dict):
+            raise ValueError(f"--config must be a JSON object, got {type(config).__name__}")
+        config.update({"quick": True} if args.quick else {})
+        if args.episodes is not None:
+            config["n_episodes"] = args.episodes
+        out = Path(args.out) if args.out else Path("runs") / (
+            f"{args.game}-sweep-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}")
+        plan = sw.prepare(args.game, args.tasks, args.seeds, out_dir=out, config=config,
+                          resume=not args.fresh, bolt=args.bolt, artifacts=args.artifacts)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    result = sw.run_plan(plan, None if args.quiet else print)
+    if not args.quiet:
+        print(sw.markdown(result.data))
+    print(f"wrote {out}/sweep.json")
+    return 0
+
+
 def _import_modules(names: list[str] | None) -> None:
     """Import each module of ``--import`` (one that registers games)."""
     import importlib
@@ -267,6 +309,35 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-q", "--quiet", action="store_true",
                    help="print nothing but errors and the final 'wrote' line")
     r.set_defaults(func=cmd_run)
+
+    w = sub.add_parser("sweep", help="a grid of (task, seed) pipeline runs of one game, "
+                       "resumable, split over jax.distributed processes; one table")
+    w.add_argument("game", help="a registered game (or one that --import registers)")
+    w.add_argument("--tasks", help="comma-separated task names, or 'all' (default: the game's "
+                   "default task)")
+    w.add_argument("--seeds", default="0-7", help="a range '0-7' or a list '0,3,5-6' "
+                   "(default 0-7)")
+    w.add_argument("--out", help="the sweep's folder (default runs/<game>-sweep-<time>)")
+    w.add_argument("--quick", action="store_true", help="tiny budgets (smoke runs)")
+    w.add_argument("--episodes", type=int, help="expert episodes for traces")
+    w.add_argument("--config", help="a JSON object of ImitationConfig fields for every cell, "
+                   "e.g. '{\"algorithm\": \"edsm\"}'")
+    w.add_argument("--bolt", choices=("learned", "true"), default="learned",
+                   help="the learner's bolt: the DFA each cell learns (default) or the true DFA "
+                   "(the learner stage alone)")
+    w.add_argument("--artifacts", action="store_true",
+                   help="also write each cell's DFA picture, curves and GIF")
+    w.add_argument("--fresh", action="store_true",
+                   help="refuse a folder that already holds cells (default: resume them)")
+    w.add_argument("--import", dest="imports", action="append", metavar="MODULE",
+                   help="import MODULE first (a module that registers games); repeatable")
+    w.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="process 0's address for jax.distributed.initialize, with "
+                   "--num-processes and --process-id")
+    w.add_argument("--num-processes", dest="num_processes", type=int)
+    w.add_argument("--process-id", dest="process_id", type=int)
+    w.add_argument("-q", "--quiet", action="store_true", help="no progress lines, no table")
+    w.set_defaults(func=cmd_sweep)
 
     le = sub.add_parser("learn", help="learn a DFA from a TraceSet JSON file")
     le.add_argument("traces")

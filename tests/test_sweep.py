@@ -1,17 +1,16 @@
 """Sweeps (rbil_jax.pipeline.sweep): the grid and its checks, resume (finished cells read, not
 rerun; a killed sweep resumes), the table (medians and mins by hand), the command line's bad
-input (exit code 2, nothing written), the vmapped stage (rbil_jax.pipeline.seeds) against
-train_chunked, and two local CPU processes under jax.distributed giving the same sweep.json
-as one process.
+input (exit code 2, nothing written), a real quick sweep of a toy game, and two local CPU
+processes under jax.distributed giving one table with every cell.
 
 Most tests replace ``imitate`` by a fake that writes what ``imitate`` writes (``config.json``
-with the config's digest, then ``report.json``); the real pipeline runs in the vmapped-stage
-tests and in the multi-process test (quick cells of a toy game, the learner stage alone).
+with the config's digest, then ``report.json``); the real pipeline runs in the quick sweep of
+the toy ``line`` game (the learner stage alone, the true DFA as bolt) and in the slow
+two-process test.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import socket
@@ -20,10 +19,9 @@ import sys
 import textwrap
 from pathlib import Path
 
-import jax
-import numpy as np
 import pytest
 
+from rbil_jax import cli
 from rbil_jax.io import atomic_write_json
 from rbil_jax.pipeline import sweep as sw
 from rbil_jax.pipeline.games import get_game
@@ -70,7 +68,7 @@ def test_resolve_tasks():
 
 
 def test_plan_cells_and_config_checks():
-    cells = sw.plan("minecraft", TASKS, "0-1", {"quick": True, "n_episodes": 50})
+    cells = sw.plan_cells("minecraft", TASKS, "0-1", {"quick": True, "n_episodes": 50})
     assert [c.name for c in cells] == ["make_bridge/seed0", "make_bridge/seed1",
                                       "get_gold/seed0", "get_gold/seed1"]
     assert all(c.config.quick and c.config.n_episodes == 50 for c in cells)
@@ -79,7 +77,7 @@ def test_plan_cells_and_config_checks():
                           ({"nope": 1}, "unknown config field"), ({"n_episodes": 0}, ">= 1"),
                           ("quick", "must be a dict"), ({"algorithm": "nope"}, "valid")):
         with pytest.raises(ValueError, match=words):
-            sw.plan("minecraft", None, "0", config)
+            sw.plan_cells("minecraft", None, "0", config)
 
 
 # --------------------------------------------------------------------------------------------
@@ -98,12 +96,14 @@ class FakeImitate:
 
     def __init__(self, fail_at: int | None = None):
         self.calls: list[tuple[str, int, bool, bool]] = []
+        self.given: list[bool] = []  # whether a DFA was given (the true one, bolt="true")
         self.fail_at = fail_at
 
     def __call__(self, cfg, out_dir, resume, learned_dfa, progress, artifacts):
         out = Path(out_dir)
         partial = (out / "config.json").exists()
         self.calls.append((cfg.task, cfg.seed, resume, partial))
+        self.given.append(learned_dfa is not None)
         atomic_write_json(out / "config.json", {"config": cfg.to_dict(), "digest": cfg.digest()})
         if self.fail_at is not None and len(self.calls) == self.fail_at:
             raise KeyboardInterrupt
@@ -182,7 +182,7 @@ def test_a_killed_sweep_resumes(monkeypatch, tmp_path):
     monkeypatch.setattr(sw, "imitate", resumed)
     res = sw.sweep("minecraft", TASKS, "0-1", out_dir=tmp_path / "a")
     # the killed cell resumes from its folder; the two finished ones are read
-    assert resumed.calls == [("get_gold", 0, True, True), ("get_gold", 1, True, False)]
+    assert resumed.calls == [("get_gold", 0, True, True), ("get_gold", 1, False, False)]
     assert [c.name for c in res.skipped] == ["make_bridge/seed0", "make_bridge/seed1"]
     whole = FakeImitate()
     monkeypatch.setattr(sw, "imitate", whole)
@@ -217,7 +217,7 @@ def test_table_medians_and_mins_by_hand(fake, tmp_path):
 
 def test_true_bolt_cells_have_no_expert(fake, tmp_path):
     data = sw.sweep("minecraft", None, "0-1", out_dir=tmp_path, bolt="true").data
-    assert all(call for call in fake.calls)
+    assert fake.given == [True, True]
     assert data["per_task"]["make_bridge"]["expert_success_median"] is None
     assert all(r["dfa_source"] == "user" for r in data["cells"])
     assert "user DFA" in (tmp_path / "sweep.md").read_text()
@@ -229,21 +229,7 @@ def test_true_bolt_cells_have_no_expert(fake, tmp_path):
 
 
 def rbil(argv: list[str]) -> int:
-    """``rbil sweep ...`` as ``rbil_jax.cli.main`` runs it (its parser, once it has the
-    subcommand; until then the same parser plumbing around :func:`sw.add_parser`)."""
-    from rbil_jax import cli
-
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    if "sweep" in sub.choices:
-        return cli.main(argv)
-    parser = argparse.ArgumentParser(prog="rbil")
-    sw.add_parser(parser.add_subparsers(dest="command", required=True))
-    try:
-        return parser.parse_args(argv).func(parser.parse_args(argv))
-    except cli.UsageError as e:
-        print(f"rbil: error: {e}", file=sys.stderr)
-        return 2
+    return cli.main(argv)
 
 
 @pytest.mark.parametrize("args, words", [
@@ -256,7 +242,10 @@ def rbil(argv: list[str]) -> int:
     (["minecraft", "--config", "[1]"], "JSON object"),
     (["minecraft", "--config", '{"seed": 3}'], "sweep's game"),
     (["minecraft", "--config", '{"n_episodes": -1}'], ">= 1"),
-    (["minecraft", "--max-batch", "0"], "max_batch"),
+    (["minecraft", "--bolt", "nope"], ""),  # argparse's own refusal
+    (["minecraft", "--seeds", "0", "--coordinator", "localhost"], "together"),
+    (["minecraft", "--coordinator", "localhost", "--num-processes", "1", "--process-id", "0"],
+     "host:port"),
     (["minecraft", "--coordinator", "localhost:1234"], "needs --out"),
     (["minecraft", "--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "2"],
      "process_id"),
@@ -265,7 +254,11 @@ def test_cli_bad_input_exits_2_and_writes_nothing(args, words, tmp_path, capsys,
     out = tmp_path / "out"
     with_out = args if "--coordinator" in args and "needs --out" in words else [
         *args, "--out", str(out)]
-    assert rbil(["sweep", *with_out]) == 2
+    try:
+        code = rbil(["sweep", *with_out])
+    except SystemExit as e:  # argparse's refusal
+        code = e.code
+    assert code == 2
     assert words in capsys.readouterr().err
     assert not out.exists() and not fake.calls
 
@@ -289,3 +282,129 @@ def test_cli_runs_a_sweep(fake, tmp_path, capsys):
     data = strict_load(tmp_path / "sweep.json")
     assert data["seeds"] == [0, 2] and data["config"] == {"n_episodes": 64}
     assert "## Per task" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------------
+# the real pipeline: a quick sweep of the toy line game (the learner stage alone)
+# --------------------------------------------------------------------------------------------
+
+LINE = {"quick": True, "algorithm": "rpni"}
+
+
+@pytest.fixture
+def line_game():
+    from test_games import line_game
+
+    from rbil_jax.pipeline import games
+
+    games.register_game(line_game())
+    yield "line"
+    games._GAMES.pop("line", None)
+
+
+def test_a_quick_two_cell_sweep_then_its_resume(line_game, tmp_path, monkeypatch):
+    res = sw.sweep(line_game, None, "0-1", out_dir=tmp_path, config=LINE, bolt="true")
+    assert [c.name for c in res.ran] == ["left_then_right/seed0", "left_then_right/seed1"]
+    data = strict_load(tmp_path / "sweep.json")
+    assert data == res.data and data["processes"] == 1
+    for row, seed in zip(data["cells"], (0, 1), strict=True):
+        report = strict_load(tmp_path / row["dir"] / "report.json")
+        assert row["seed"] == seed and row["dfa_source"] == report["dfa"]["source"]
+        assert row["learner_success"] == report["learner"]["success_rate"]
+        assert 0.0 <= row["learner_success"] <= 1.0 and row["expert_success"] is None
+    successes = [r["learner_success"] for r in data["cells"]]
+    entry = data["per_task"]["left_then_right"]
+    assert entry["learner_success_min"] == min(successes)
+    assert entry["learner_success_median"] == pytest.approx(sum(successes) / 2)
+    assert "| left_then_right | 2 |" in (tmp_path / "sweep.md").read_text()
+
+    def refuse(*a, **k):
+        raise AssertionError("a finished cell was rerun")
+
+    monkeypatch.setattr(sw, "imitate", refuse)
+    again = sw.sweep(line_game, None, "0-1", out_dir=tmp_path, config=LINE, bolt="true")
+    assert not again.ran and len(again.skipped) == 2
+    assert without_times(again.data) == without_times(data)
+
+
+# --------------------------------------------------------------------------------------------
+# two local CPU processes under jax.distributed
+# --------------------------------------------------------------------------------------------
+
+PROCESS = textwrap.dedent("""
+    import json, sys
+    args = json.loads(sys.argv[1])
+    from rbil_jax.pipeline import sweep as sw
+    if args["real"]:  # the runtime before the game's registration computes (sweep skips it)
+        import jax
+        jax.distributed.initialize(args["address"], 2, args["id"])
+        from test_games import line_game
+        from rbil_jax.pipeline import games
+        games.register_game(line_game())
+    else:
+        import test_sweep
+        sw.imitate = test_sweep.FakeImitate()
+    res = sw.sweep(args["game"], args["tasks"], args["seeds"], out_dir=args["out"],
+                   config=args["config"], bolt=args["bolt"],
+                   coordinator_address=args["address"], num_processes=2,
+                   process_id=args["id"])
+    print("RESULT " + json.dumps({"ran": [c.name for c in res.ran], "rows": len(res.rows)}))
+""")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def two_processes(out: Path, timeout_s: float, **sweep_args) -> list[dict]:
+    """Run a sweep in two local processes (one jax.distributed runtime, a localhost
+    coordinator); each one's ``RESULT`` line."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu",
+           "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+    address = f"localhost:{free_port()}"
+    procs = [subprocess.Popen(
+        [sys.executable, "-c", PROCESS, json.dumps({**sweep_args, "out": str(out),
+                                                    "address": address, "id": i})],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    try:
+        outs = [p.communicate(timeout=timeout_s) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    return [json.loads(o.split("RESULT ", 1)[1]) for o, _ in outs]
+
+
+def test_two_processes_split_the_cells_and_write_one_table(fake, tmp_path):
+    got = two_processes(tmp_path / "two", 180, game="minecraft", tasks=TASKS, seeds="0-2",
+                        config={"quick": True}, bolt="learned", real=False)
+    names = [f"{t}/seed{s}" for t in TASKS for s in range(3)]
+    assert [g["ran"] for g in got] == [names[0::2], names[1::2]]  # cell i on process i % 2
+    assert all(g["rows"] == 6 for g in got)
+    two = strict_load(tmp_path / "two" / "sweep.json")
+    assert two["processes"] == 2 and len(two["process_wall_s"]) == 2
+    one = sw.sweep("minecraft", TASKS, "0-2", out_dir=tmp_path / "one", config={"quick": True})
+    assert without_times(two) == without_times(one.data)
+    # the two processes' folder resumed by one: every cell read, none rerun
+    fake.calls.clear()
+    again = sw.sweep("minecraft", TASKS, "0-2", out_dir=tmp_path / "two", config={"quick": True})
+    assert not fake.calls and len(again.skipped) == 6
+    assert without_times(again.data) == without_times(one.data)
+
+
+@pytest.mark.slow
+def test_two_processes_run_real_cells(tmp_path):
+    got = two_processes(tmp_path / "two", 600, game="line", tasks=None, seeds="0-2",
+                        config=LINE, bolt="true", real=True)
+    assert [len(g["ran"]) for g in got] == [2, 1]
+    two = strict_load(tmp_path / "two" / "sweep.json")
+    assert [r["seed"] for r in two["cells"]] == [0, 1, 2] and two["processes"] == 2
+    for row in two["cells"]:
+        report = strict_load(tmp_path / "two" / row["dir"] / "report.json")
+        assert row["learner_success"] == report["learner"]["success_rate"]
+    again = two_processes(tmp_path / "two", 300, game="line", tasks=None, seeds="0-2",
+                          config=LINE, bolt="true", real=True)
+    assert [g["ran"] for g in again] == [[], []]  # resumed: every cell read, none rerun
