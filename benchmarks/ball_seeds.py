@@ -3,10 +3,12 @@
 One seed says little on breakout-ball: two runs of the same seed whose configs differ only in
 how the learning rate is computed (the same values up to float rounding) part ways within 20
 updates and ended at 0.80 and 0.17 success. This benchmark trains the ``breakout-ball`` preset
-with the pipeline's bolt on the TRUE DFA (as ``benchmarks/presets.py``) for each seed, in one
-``jax.vmap`` over the seeds per configuration (``rbil_jax.learners.ppo.make_train_seeds``), and
-judges each seed's policy by the true DFA on 1000 episodes (sampled, the goal's figure, and
-greedy), with the number of the 18 starts (ball ``x``, ``dx``) its greedy policy solves.
+with the pipeline's bolt on the TRUE DFA (as ``benchmarks/presets.py``) for each seed, one
+:func:`rbil_jax.sweep` per configuration (each seed a cell: ``imitate``'s learner stage, with
+the true DFA as bolt and no early stop), and judges each seed's policy by the true DFA on 1000
+episodes (the cell's verdict: sampled, the goal's figure, and greedy), with the number of the 18
+starts (ball ``x``, ``dx``) its greedy policy solves. The sweeps' folders
+(``$RBIL_BALL_SEEDS_DIR``, default ``runs/ball_seeds``) make a killed run resumable.
 Configurations (overrides on ``PRESETS["breakout-ball"]``): the earlier preset, 10M steps and
 3M of polishing without the novelty bonus; 16M steps with the novelty bonus at
 ``novelty_coef = 1`` and 4M of polishing; the same at ``novelty_coef = 2``; and the preset, the
@@ -15,12 +17,14 @@ same at ``novelty_coef = 4``.
     python -m benchmarks.ball_seeds            # 4 seeds x 4 configurations
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
     python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
-    python -m benchmarks.ball_seeds --smoke    # tiny budgets (plumbing only)
+    python -m benchmarks.ball_seeds --smoke    # the preset alone, tiny budgets (plumbing)
 """
 
 from __future__ import annotations
 
-import time
+import os
+import tempfile
+from pathlib import Path
 
 import numpy as np
 
@@ -67,53 +71,75 @@ def solved_starts(benv, env, params, network, policy) -> list[bool]:
     return [bool(ok) for ok in jax.jit(jax.vmap(episode))(xs, dxs)]
 
 
-def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
-               smoke: bool) -> dict:
+def runs_dir(key: str, quick: bool, smoke: bool, tmp: Path) -> Path:
+    """The sweep folder of configuration ``key``: under ``$RBIL_BALL_SEEDS_DIR`` (default
+    ``runs/ball_seeds``), one per mode, so that a rerun resumes it; smoke runs under ``tmp``."""
+    if smoke:
+        return tmp / key
+    root = Path(os.environ.get("RBIL_BALL_SEEDS_DIR", "runs/ball_seeds"))
+    return root / f"{key}-{'quick' if quick else 'full'}"
+
+
+def cell_policy(cfg, folder: Path):
+    """A finished cell's learner: ``(bolted env, env, params, network, policy params,
+    training metrics)`` from its checkpoint (``checkpoints/learner.msgpack``)."""
     import jax
 
-    from rbil_jax.envs.base import make
-    from rbil_jax.learners.networks import make_network
-    from rbil_jax.learners.ppo import actor, make_train_seeds
-    from rbil_jax.pipeline import ImitationConfig, stages
+    from rbil_jax.learners.ppo import make_train
+    from rbil_jax.pipeline import stages
     from rbil_jax.pipeline.config import ppo_config
-    from rbil_jax.pipeline.rollout import evaluate
+    from rbil_jax.pipeline.games import get_game
+    from rbil_jax.pipeline.training import load_run
 
+    game = get_game(cfg.game)
+    env, params = game.make_env("learner", cfg.env_kwargs)
+    pcfg = ppo_config(game.env_name("learner"), cfg.learner_ppo, cfg.quick)
+    benv = stages.bolted(env, stages.true_task(cfg)[1], cfg, pcfg.gamma)
+    trainer = make_train(pcfg, benv, params)
+    runner, metrics = load_run(folder / "checkpoints" / "learner.msgpack",
+                               trainer.init(jax.random.PRNGKey(0)))
+    return benv, env, params, trainer.network, trainer.policy(runner), metrics
+
+
+def run_config(key: str, seeds: list[int], quick: bool, smoke: bool, tmp: Path) -> dict:
+    """One configuration of :data:`CONFIGS` over ``seeds``: a :func:`rbil_jax.sweep` of the
+    learner stage (the true DFA as bolt), then each seed's starts solved."""
+    from rbil_jax import sweep
+    from rbil_jax.pipeline.config import ppo_config
+
+    label, overrides = CONFIGS[key]
     n = 64 if smoke else 1000
-    cfg = ImitationConfig(game="breakout", quick=smoke, eval_episodes=n)
-    _, dfa = stages.true_task(cfg)
-    env, params = make(ENV, **cfg.env_kwargs)
     if smoke:  # the quick budget (QUICK_PPO), with the polishing share
         overrides = {k: v for k, v in overrides.items() if k != "total_timesteps"}
     elif quick:  # a fifth of the budget (plumbing and timing; not the figure)
         steps = overrides.get("total_timesteps", ppo_config(ENV, {}, False).total_timesteps)
         overrides = {**overrides, "total_timesteps": steps // 5}
+    # the whole budget: no early stop unless every episode of the window succeeds
+    config = {"quick": smoke, "eval_episodes": n, "learner_ppo": overrides,
+              "target_success": 1.0, "patience": 1.0}
+    res = sweep("breakout", None, seeds, out_dir=runs_dir(key, quick, smoke, tmp),
+                config=config, bolt="true", progress=print)
     pcfg = ppo_config(ENV, overrides, smoke)
-    benv = stages.bolted(env, dfa, cfg, pcfg.gamma)
-    keys = jax.numpy.stack([jax.random.PRNGKey(s) for s in seeds])
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(make_train_seeds(pcfg, benv, params)(keys))
-    wall = time.perf_counter() - t0
-    network = make_network(pcfg.network, benv.num_actions, benv)
     rows = []
-    for i, s in enumerate(seeds):
-        policy = jax.tree.map(lambda x, i=i: x[i], out.params)
-        k = jax.random.PRNGKey(s + 1)
-        ev = evaluate(benv, params, actor(network, policy), k, n, dfa)
-        ev["success_rate_greedy"] = evaluate(benv, params, actor(network, policy, True), k, n,
-                                             dfa)["success_rate"]
-        final = np.asarray(out.metrics["goal_success"][i][-5:])
+    for cell, row in zip(sorted(res.ran + res.skipped, key=lambda c: c.seed), res.rows,
+                         strict=True):
+        benv, env, params, network, policy, metrics = cell_policy(
+            cell.config, res.cell_dir(cell.task, cell.seed))
         solved = solved_starts(benv, env, params, network, policy)
-        rows.append({"seed": s, "success_sampled": ev["success_rate"],
-                     "success_greedy": ev["success_rate_greedy"],
+        final = np.asarray(metrics["goal_success"][-5:])
+        rows.append({"seed": cell.seed, "success_sampled": row["learner_success"],
+                     "success_greedy": row["learner_success_greedy"],
                      "starts_solved": int(sum(solved)), "starts": len(solved),
-                     "train_success_last5": float(np.nanmean(final))})
-        print(f"   {label} seed {s}: sampled {ev['success_rate']:.3f} greedy "
-              f"{ev['success_rate_greedy']:.3f}, starts {sum(solved)}/{len(solved)}", flush=True)
+                     "train_success_last5": float(np.nanmean(final)),
+                     "env_steps_used": row["learner_env_steps"]})
+        print(f"   {label} seed {cell.seed}: sampled {row['learner_success']:.3f} greedy "
+              f"{row['learner_success_greedy']:.3f}, starts {sum(solved)}/{len(solved)}",
+              flush=True)
     sampled = [r["success_sampled"] for r in rows]
     return {
         "label": label, "overrides": overrides, "measured": machine_info()["date"],
-        "env_steps": pcfg.env_steps,
-        "polish_updates": pcfg.polish_updates, "episodes": n, "wall_s": wall, "seeds": rows,
+        "env_steps": pcfg.env_steps, "polish_updates": pcfg.polish_updates, "episodes": n,
+        "wall_s": res.data["per_task"][res.data["tasks"][0]]["wall_s"], "seeds": rows,
         "median_sampled": float(np.median(sampled)), "min_sampled": float(min(sampled)),
         "max_sampled": float(max(sampled)),
     }
@@ -121,14 +147,16 @@ def run_config(label: str, overrides: dict, seeds: list[int], quick: bool,
 
 def run(quick: bool, smoke: bool = False, keys: list[str] | None = None,
         stored: dict | None = None) -> dict:
-    """``keys``: the configurations to run (default all); ``stored``: a stored result whose
+    """``keys``: the configurations to run (default all; with ``smoke`` the preset alone, each
+    cell being a pipeline run that compiles its own programs); ``stored``: a stored result whose
     configurations are kept (by label, with their own ``measured`` date) where not rerun."""
     seeds = [0, 1] if (quick or smoke) else [0, 1, 2, 3]
     fresh = {}
-    for key in keys or list(CONFIGS):
-        label, over = CONFIGS[key]
-        print(f"== {ENV}: {label}, seeds {seeds}", flush=True)
-        fresh[label] = run_config(label, over, seeds, quick, smoke)
+    with tempfile.TemporaryDirectory() as tmp:
+        for key in keys or (["preset"] if smoke else list(CONFIGS)):
+            label = CONFIGS[key][0]
+            print(f"== {ENV}: {label}, seeds {seeds}", flush=True)
+            fresh[label] = run_config(key, seeds, quick, smoke, Path(tmp))
     return {"quick": quick, "smoke": smoke, "env": ENV, "seeds": seeds,
             "configs": merge_configs(fresh, (stored or {}).get("configs", []), seeds)}
 
@@ -162,8 +190,10 @@ def markdown(result: dict) -> str:
                   *[f"seed {s}: sampled (greedy; starts solved)" for s in seeds],
                   "median sampled", "min–max", "wall s (all seeds)", "measured"], rows), "",
         "The `breakout-ball` preset with the pipeline's bolt on the TRUE DFA (as in the presets "
-        "section), the seeds trained in one `jax.vmap`; each seed judged by the true DFA on "
-        f"{result['configs'][0]['episodes']} episodes, sampled (the goal's figure) and greedy. "
+        "section), each seed one cell of `rbil_jax.sweep` (the pipeline's learner stage, no "
+        "early stop; rows measured before the sweep trained the seeds in one `jax.vmap`); each "
+        f"seed judged by the true DFA on {result['configs'][0]['episodes']} episodes, sampled "
+        "(the goal's figure) and greedy. "
         "Polishing (`PPOConfig.polish`): the last updates restart the learning rate, scale the "
         "entropy bonus and uniform term by `Polish.reg_scale` and restart Adam. Novelty bonus "
         "(`PPOConfig.novelty`): `coef / sqrt(n)` per step, `n` the run's visits of the new "
