@@ -373,8 +373,10 @@ def two_processes(out: Path, timeout_s: float, **sweep_args) -> list[dict]:
     finally:
         for p in procs:
             p.kill()
-    for p, (_, err) in zip(procs, outs, strict=True):
-        assert p.returncode == 0, err[-3000:]
+    for i, (_, err) in enumerate(outs):  # kept for a look after a failure
+        (out.parent / f"process{i}.err").write_text(err)
+    for i, (p, (_, err)) in enumerate(zip(procs, outs, strict=True)):
+        assert p.returncode == 0, f"process {i}: {err[-3000:]}"
     return [json.loads(o.split("RESULT ", 1)[1]) for o, _ in outs]
 
 

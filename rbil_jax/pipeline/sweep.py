@@ -5,7 +5,9 @@ run in its own folder ``<out>/<task>/seed<k>/``, gathered into one table (``swee
 - Resumable: a cell whose ``report.json`` is written under the same config digest is read, not
   rerun; an unfinished cell resumes stage by stage (``imitate``'s own resume).
 - Across processes and hosts through JAX's multi-process runtime (``jax.distributed``): cell
-  ``i`` goes to process ``i % jax.process_count()``; the rows are gathered with
+  ``i`` goes to process ``i % jax.process_count()``; the processes wait for each other at a
+  barrier of the runtime's coordination service (gloo's collectives give up after 30 s, and
+  cells take longer), the rows are gathered with
   ``jax.experimental.multihost_utils.process_allgather`` and process 0 writes the table. Each
   process trains on its own devices (``jax.local_devices()``).
 """
@@ -13,6 +15,7 @@ run in its own folder ``<out>/<task>/seed<k>/``, gathered into one table (``swee
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import statistics
 import time
@@ -33,6 +36,10 @@ AXES = ("game", "task", "seed", "formula", "logic")
 #: (expert, traces and DFA learning skipped: the learner stage alone)
 BOLTS = ("learned", "true")
 MAX_SEED = 2**31 - 1
+#: how long a process waits for the others to finish their cells (the runtime's heartbeat
+#: stops every process sooner when one dies)
+BARRIER_TIMEOUT_S = 7 * 24 * 3600
+_CALLS = itertools.count()  # one barrier name per sweep call: every process calls sweep alike
 
 
 @dataclasses.dataclass(frozen=True)
@@ -344,17 +351,16 @@ def run_plan(p: Plan, progress: Callable[[str], None] | None = None) -> SweepRes
             ran.append(cell)
             report = _run_cell(p, cell, state == "partial", say)
         rows.append([i, cell_row(cell, report)])
-    parts = gather({"rows": rows, "wall_s": time.perf_counter() - t0})
+    wall_s, call = time.perf_counter() - t0, next(_CALLS)
+    barrier(f"rbil_jax.sweep/{call}/cells done")
+    parts = gather({"rows": rows, "wall_s": wall_s})
     data = table_data(p, parts)
     if index == 0:
         p.out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_json(p.out_dir / "sweep.json", data)
         atomic_write_text(p.out_dir / "sweep.md", markdown(data))
         say(f"[sweep] wrote {p.out_dir / 'sweep.json'} and sweep.md")
-    if count > 1:  # every process returns once the table is written
-        from jax.experimental import multihost_utils
-
-        multihost_utils.sync_global_devices("rbil_jax.sweep: table written")
+    barrier(f"rbil_jax.sweep/{call}/table written")  # every process returns after the write
     return SweepResult(data, p.out_dir, ran, skipped)
 
 
@@ -371,9 +377,23 @@ def _run_cell(p: Plan, cell: Cell, resume: bool, say: Callable[[str], None]) -> 
     return report.data
 
 
+def barrier(name: str, timeout_s: float = BARRIER_TIMEOUT_S) -> None:
+    """Wait until every process of JAX's multi-process runtime reaches the barrier ``name``
+    (the runtime's coordination service, as ``multihost_utils`` and orbax reach it); nothing
+    with one process."""
+    import jax
+
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed
+
+    distributed.global_state.client.wait_at_barrier(name, int(timeout_s * 1000))
+
+
 def gather(mine: Any) -> list[Any]:
     """Every process's ``mine`` (anything JSON can hold), in process order, on every process:
-    its JSON bytes through ``multihost_utils.process_allgather`` (padded to the longest)."""
+    its JSON bytes through ``multihost_utils.process_allgather`` (padded to the longest).
+    Every process must be ready (:func:`barrier`): gloo waits 30 s at most."""
     import jax
 
     text = json.dumps(strict(mine), allow_nan=False)
