@@ -9,9 +9,10 @@ game's family.
 
 The variant-B learners (turning robots, a ball) need both pieces, and so do the experts on
 the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: with one
-shared head the expert learns never to beep); breakout-ball also needs precise aiming (a
-small entropy bonus and uniform term, a polishing phase) and a novelty bonus to find its
-longest plans.
+shared head the expert learns never to beep). The Minecraft learner needs a novelty bonus
+to find its longer plans (without it, it stops after the first few items); breakout-ball
+needs one too, and precise aiming (a small entropy bonus and uniform term, a polishing
+phase).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ PRESETS: dict[str, PPOConfig] = {
     "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_HEADS,
                                 uniform_coef=0.03),
     "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
-                            uniform_coef=0.03),
+                            uniform_coef=0.03, novelty=Novelty(coef=1.0)),
     "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_HEADS,
                               uniform_coef=0.03),
     "breakout-ball": _grid(total_timesteps=20_000_000, ent_coef=0.003, network=_HEADS,
