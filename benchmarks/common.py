@@ -112,7 +112,9 @@ PUREJAXRL_PYTHON = Competitor("PureJaxRL's python", "--purejaxrl-python",
                               "RBIL_PUREJAXRL_PYTHON",
                               "python of a venv with distrax that sees this project's jax",
                               aliases=("--competitor-python",))
-COMPETITORS = (FLLOAT, LTLF2DFA, DFA_IDENTIFY, PUREJAXRL, PUREJAXRL_PYTHON)
+BASELINE = Competitor("rbil_jax at an earlier commit", "--baseline-tree", "RBIL_BASELINE_TREE",
+                      "a checkout of this project at an earlier commit (git worktree add)")
+COMPETITORS = (FLLOAT, LTLF2DFA, DFA_IDENTIFY, PUREJAXRL, PUREJAXRL_PYTHON, BASELINE)
 # in a recorded command line, a competitor option's value (a machine's path) reads as this
 REDACTED = "<path>"
 

@@ -33,10 +33,16 @@ navix wrapper uses it)::
     export RBIL_PUREJAXRL_PATH="$BENCH/purejaxrl/purejaxrl"
     export RBIL_PUREJAXRL_PYTHON="$BENCH/purejaxrl/venv/bin/python"
 
+A fourth run, optional, compares this project with itself at an earlier commit (a refactoring
+must keep PPO's speed): ``--baseline-tree DIR`` (or ``$RBIL_BASELINE_TREE``), a checkout made
+with e.g. ``git worktree add DIR <commit>``; its ``rbil_jax`` PPO runs on the bare env in a
+subprocess with this project's python, one call per round like PureJaxRL's.
+
 Run: ``python -m benchmarks.ppo_throughput [--quick] [--repeats N] [--purejaxrl FOLDER]
-[--purejaxrl-python PY]``; the options override ``$RBIL_PUREJAXRL_PATH`` (the folder holding
-PureJaxRL's ``ppo.py``) and ``$RBIL_PUREJAXRL_PYTHON``. Without them (or where they point at
-nothing) the anchor is not run, its goal reads "not measured", and the benchmark still succeeds.
+[--purejaxrl-python PY] [--baseline-tree DIR]``; the options override ``$RBIL_PUREJAXRL_PATH``
+(the folder holding PureJaxRL's ``ppo.py``), ``$RBIL_PUREJAXRL_PYTHON`` and
+``$RBIL_BASELINE_TREE``. Without them (or where they point at nothing) that run is not made,
+its goal reads "not measured", and the benchmark still succeeds.
 The result names PureJaxRL by its commit, not its path.
 """
 
@@ -53,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import (
+    BASELINE,
     PUREJAXRL,
     PUREJAXRL_PYTHON,
     add_competitor_option,
@@ -178,6 +185,50 @@ print("RESULT " + json.dumps({"env_steps": int(steps), "compile_s": compile_s,
 """
 
 
+BASELINE_SCRIPT = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import gymnax, jax, numpy as np
+cfg = json.loads(sys.argv[2])
+total = cfg.pop("total")
+try:  # the layout since the redesign: rbil_jax.learners
+    from rbil_jax.learners.networks import Network
+    from rbil_jax.learners.ppo import PPOConfig, make_train
+    net = Network(tuple(cfg.pop("hidden_sizes")), cfg.pop("activation"))
+    config = PPOConfig(total_timesteps=total, network=net, **cfg)
+    train = make_train(config, *gymnax.make("Breakout-MinAtar")).train
+except ImportError:  # before it: rbil_jax.ppo, make_train returning the train function
+    from rbil_jax.ppo import PPOConfig, make_train
+    cfg["hidden_sizes"] = tuple(cfg["hidden_sizes"])
+    config = PPOConfig(total_timesteps=total, **cfg)
+    train = make_train(config, *gymnax.make("Breakout-MinAtar"))
+key = jax.random.PRNGKey(0)
+t0 = time.perf_counter()
+compiled = jax.jit(train).lower(key).compile()
+compile_s = time.perf_counter() - t0
+t0 = time.perf_counter()
+out = jax.block_until_ready(compiled(key))
+times = [time.perf_counter() - t0]
+ret = np.asarray(out.metrics["episode_return"])
+print("RESULT " + json.dumps({"env_steps": int(config.num_updates * config.batch_size),
+    "compile_s": compile_s, "times": times, "final_return": float(ret[-1])}))
+"""
+
+
+def _time_baseline(tree: Path, total: int) -> dict:
+    """One timed call of the PPO of the checkout ``tree`` (:data:`BASELINE_SCRIPT`, this
+    python, a subprocess); its raw result as :func:`_time_purejaxrl`'s."""
+    cfg = {**CONFIG, "total": total}
+    proc = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(tree), json.dumps(cfg)],
+                          capture_output=True, text=True, timeout=3600, cwd=str(tree),
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    if proc.returncode or not lines:
+        raise RuntimeError(f"baseline run failed (rc {proc.returncode}):\n"
+                           f"{proc.stderr[-3000:]}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
 @dataclass(frozen=True)
 class PureJaxRLInstall:
     """Where PureJaxRL is: ``folder`` holds its ``ppo.py``; ``python`` runs it."""
@@ -241,10 +292,11 @@ def bolted_breakout():
 
 
 def run(quick: bool, purejaxrl: str | None = None, purejaxrl_python: str | None = None,
-        smoke: bool = False, repeats: int = REPEATS) -> dict:
-    """The three runs taking turns, ``repeats`` rounds (1 in smoke mode). ``purejaxrl`` /
+        smoke: bool = False, repeats: int = REPEATS, baseline_tree: str | None = None) -> dict:
+    """The runs taking turns, ``repeats`` rounds (1 in smoke mode). ``purejaxrl`` /
     ``purejaxrl_python``: PureJaxRL's folder and python (:func:`find_purejaxrl`); without it
-    ``result["purejaxrl"]`` is ``None`` and its goal is not measured."""
+    ``result["purejaxrl"]`` is ``None`` and its goal is not measured. ``baseline_tree``: an
+    earlier checkout of this project (``result["baseline"]``, ``None`` without it)."""
     import gymnax
 
     quick = quick or smoke
@@ -256,17 +308,28 @@ def run(quick: bool, purejaxrl: str | None = None, purejaxrl_python: str | None 
     benv, bparams = bolted_breakout()
     bare, bolted = _Ours(genv, gparams, total), _Ours(benv, bparams, total)
     pjr = find_purejaxrl(purejaxrl, purejaxrl_python)
-    pjr_runs = []
-    # the three runs take turns, so that a drift of the machine's speed (other jobs, clock)
+    base_tree = locate(BASELINE, baseline_tree)
+    pjr_runs, base_runs = [], []
+    # the runs take turns, so that a drift of the machine's speed (other jobs, clock)
     # falls on all of them alike: each round times bare, bolted and PureJaxRL once
     for _ in range(repeats):
         bare.time_once()
         bolted.time_once()
         if pjr is not None:
             pjr_runs.append(_time_purejaxrl(pjr, total, 1))
+        if base_tree is not None:
+            base_runs.append(_time_baseline(base_tree, total))
     ours, bolt = bare.result(), bolted.result()
     result = {"quick": quick, "smoke": smoke, "config": {**CONFIG, "total_timesteps": total},
-              "ours": ours, "ours_bolt": bolt, "interleaved": True, "purejaxrl": None}
+              "ours": ours, "ours_bolt": bolt, "interleaved": True, "purejaxrl": None,
+              "baseline": None}
+    if base_tree is not None:
+        result["baseline"] = _pjr_summary(base_runs)
+        result["baseline"]["source"] = describe_competitor(BASELINE, base_tree)
+        result["round_speedups_vs_baseline"] = [
+            b["times"][0] / o for b, o in zip(base_runs, bare.times, strict=True)]
+        result["speedup_vs_baseline"] = (ours["steps_per_s"]
+                                         / result["baseline"]["steps_per_s"])
     if pjr is not None:
         result["purejaxrl"] = _pjr_summary(pjr_runs)
         # named by commit (and its jax), never by the path it has on this machine
@@ -293,7 +356,8 @@ def round_overheads(result: dict) -> list[float]:
 def markdown(result: dict) -> str:
     rows = []
     for label, key in (("rbil_jax PPO", "ours"), ("rbil_jax PPO + bolt", "ours_bolt"),
-                       ("PureJaxRL ppo.py", "purejaxrl")):
+                       ("PureJaxRL ppo.py", "purejaxrl"),
+                       ("rbil_jax PPO at the baseline commit", "baseline")):
         r = result.get(key)
         if r:
             rows.append([label, r["env_steps"], r["compile_s"], r["seconds"], r["steps_per_s"],
@@ -313,8 +377,22 @@ def markdown(result: dict) -> str:
         md_table(["run", "env steps", "compile s", "run s", "env steps/s", "final return"],
                  rows),
         "",
+        *_baseline_lines(result),
         *goal_lines(NAME, result),
     ])
+
+
+def _baseline_lines(result: dict) -> list[str]:
+    """The speed-up over the baseline commit, per round and of the medians (none without it)."""
+    base = result.get("baseline")
+    if not base:
+        return []
+    commit = (base.get("source") or {}).get("commit") or "?"
+    per = result["round_speedups_vs_baseline"]
+    return [f"Against this project at commit `{commit[:12]}` (the same config, bare env): "
+            f"{result['speedup_vs_baseline']:.3f}x the baseline's env steps/s (per round "
+            f"{min(per):.3f}-{max(per):.3f}x, median {float(np.median(per)):.3f}x); final "
+            f"return {result['ours']['final_return']:.2f} vs {base['final_return']:.2f}.", ""]
 
 
 def main() -> None:
@@ -324,9 +402,10 @@ def main() -> None:
                     help=f"rounds of the three runs (default {REPEATS})")
     add_competitor_option(ap, PUREJAXRL)
     add_competitor_option(ap, PUREJAXRL_PYTHON)
+    add_competitor_option(ap, BASELINE)
     args = ap.parse_args()
     result = run(args.quick, args.purejaxrl, args.purejaxrl_python, smoke=args.smoke,
-                 repeats=args.repeats)
+                 repeats=args.repeats, baseline_tree=args.baseline_tree)
     md = markdown(result)
     write_result(NAME, result, md)
     print(md)
