@@ -36,8 +36,14 @@ COMPETITORS_ABSENT = {
     common.LTLF2DFA.env_var: MISSING,
     common.DFA_IDENTIFY.env_var: MISSING,
 }
-UNSET = (common.PUREJAXRL.env_var, common.PUREJAXRL_PYTHON.env_var)
+UNSET = (common.PUREJAXRL.env_var, common.PUREJAXRL_PYTHON.env_var, common.BASELINE.env_var)
 MODULES = available()
+# smoked in the default suite (no training of a learner: seconds each); the others' smokes run
+# under -m slow (each one trains PPO, a minute or more on 2 cores), and the default suite renders
+# their stored results (test_stored_results_render)
+LIGHT = [m for m in ("ltlf_compile", "dfa_learning", "env_throughput", "ppo_throughput",
+                     "scaling") if m in MODULES]
+HEAVY = [m for m in MODULES if m not in LIGHT]
 
 # keys every result JSON has, and each benchmark's own
 COMMON_KEYS = {"name", "machine", "mode", "quick"}
@@ -77,13 +83,11 @@ def real_before() -> dict[str, tuple[int, int]]:
     return _snapshot()
 
 
-@pytest.fixture(scope="module")
-def smoke_dir(tmp_path_factory, real_before) -> Path:
-    """Run each module's ``--smoke`` (two at a time) into one temporary results folder."""
-    folder = tmp_path_factory.mktemp("bench_results")
+def run_smokes(folder: Path, modules: list[str]) -> None:
+    """Run each module's ``--smoke`` (two at a time) into ``folder``; assert they all pass."""
     env = _env(folder)
     # heaviest first, so the two workers finish together
-    order = sorted(MODULES, key=lambda m: ("ppo" not in m and m != "scaling", m))
+    order = sorted(modules, key=lambda m: ("ppo" not in m and m != "scaling", m))
     pending, running, failed = [(n, 0) for n in order], [], []
     while pending or running:
         while pending and len(running) < 2:
@@ -113,6 +117,13 @@ def smoke_dir(tmp_path_factory, real_before) -> Path:
                 if proc.returncode:
                     failed.append((name, (folder / f"{name}.log").read_text()[-3000:]))
     assert not failed, failed
+
+
+@pytest.fixture(scope="module")
+def smoke_dir(tmp_path_factory, real_before) -> Path:
+    """The :data:`LIGHT` modules' smoke results, in one temporary results folder."""
+    folder = tmp_path_factory.mktemp("bench_results")
+    run_smokes(folder, LIGHT)
     return folder
 
 
@@ -123,19 +134,46 @@ def _load(folder: Path, name: str) -> dict:
 
 def test_smoke_never_writes_real_results(smoke_dir, real_before):
     assert _snapshot() == real_before
-    assert {p.name for p in smoke_dir.glob("*.json")} == {f"{m}.json" for m in MODULES}
+    assert {p.name for p in smoke_dir.glob("*.json")} == {f"{m}.json" for m in LIGHT}
 
 
-@pytest.mark.parametrize("name", MODULES)
+@pytest.mark.parametrize("name", LIGHT)
 def test_smoke_result_is_well_formed(smoke_dir, name):
-    data = _load(smoke_dir, name)
+    check_well_formed(smoke_dir, name)
+
+
+@pytest.mark.slow
+def test_heavy_smokes_are_well_formed(tmp_path, real_before):
+    run_smokes(tmp_path, HEAVY)
+    assert _snapshot() == real_before
+    for name in HEAVY:
+        check_well_formed(tmp_path, name)
+
+
+@pytest.mark.parametrize("name", HEAVY)
+def test_stored_results_render(name):
+    """A module's markdown and goals from its stored (real) result: the shapes of full runs."""
+    import importlib
+
+    path = REAL / f"{name}.json"
+    assert path.exists(), f"{name}: run it (python -m benchmarks.{name}) to store its result"
+    data = json.loads(path.read_text())
+    md = importlib.import_module(f"benchmarks.{name}").markdown(data)
+    assert md.startswith("#")
+    if name in common.GOAL_DERIVERS:
+        for g in common.goals_for(name, data):
+            assert GOAL_KEYS <= set(g) and g["met"] in (True, False, None), g
+
+
+def check_well_formed(folder: Path, name: str) -> None:
+    data = _load(folder, name)
     assert data["name"] == name
     assert data["mode"] == "smoke" and data["smoke"] is True
     missing = (COMMON_KEYS | OWN_KEYS[name]) - set(data)
     assert not missing, f"{name}.json lacks {sorted(missing)}"
     assert MACHINE_KEYS <= set(data["machine"]), sorted(MACHINE_KEYS - set(data["machine"]))
     assert data["machine"]["command"] == f"python -m benchmarks.{name} --smoke"
-    md = (smoke_dir / f"{name}.md").read_text()
+    md = (folder / f"{name}.md").read_text()
     assert md.startswith("## ") or md.startswith("### ")
     assert common.RUN_MARK in md and "mode smoke" in md
     assert f"backend {data['machine']['backend']}" in md
@@ -204,9 +242,9 @@ def test_assemble_goals_table(smoke_dir):
     for _, _, goal_text in common.GOALS:
         assert goal_text in text, goal_text
     assert text.count("not measured yet") >= 3  # the pipeline goals (no pipeline.json)
-    assert text.count(common.RUN_MARK) == len(MODULES)  # every section names its machine
+    assert text.count(common.RUN_MARK) == len(LIGHT)  # every section names its machine
     for name in BENCHMARKS:
-        if name in MODULES:
+        if name in LIGHT:
             assert f"command `python -m benchmarks.{name} --smoke`" in text
 
 

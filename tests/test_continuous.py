@@ -487,10 +487,11 @@ def test_the_rgb_preset_pays_the_pipeline_rewards():
     assert env.tables.shaping_mode == "progress"
 
 
-def test_pipeline_with_the_continuous_learner(tmp_path):
+def _continuous_run(tmp_path, **kwargs):
     from rbil_jax.pipeline import imitate
 
-    rep = imitate("sapientino", {"quick": True, "learner": "continuous"}, out_dir=tmp_path)
+    rep = imitate("sapientino", {"quick": True, "learner": "continuous"}, out_dir=tmp_path,
+                  **kwargs)
     lr = rep["learner"]
     assert lr["env"] == "sapientino-continuous" and lr["judged_by"] == "true DFA"
     for k in ("success_rate", "success_rate_greedy", "success_rate_learned_dfa"):
@@ -501,6 +502,17 @@ def test_pipeline_with_the_continuous_learner(tmp_path):
     assert all(set(step.split("-")) <= names for step in lr["greedy_episode"])
     for name in ("report.json", "learner.gif", "curves.png", "learned_dfa.json"):
         assert (tmp_path / name).exists(), name
+
+
+def test_pipeline_with_the_continuous_learner_behind_a_given_dfa(tmp_path):
+    from rbil_jax.envs.sapientino import TASKS
+
+    _continuous_run(tmp_path, learned_dfa=TASKS["rgb"].dfa())
+
+
+@pytest.mark.slow
+def test_pipeline_with_the_continuous_learner(tmp_path):
+    _continuous_run(tmp_path)
 
 
 def test_dfa_head_networks_select_the_output_layer_by_the_trailing_one_hot():

@@ -11,6 +11,7 @@ from rbil_jax.automata.dfa import DFA
 from rbil_jax.automata.traces import TraceSet
 from rbil_jax.envs.base import make
 from rbil_jax.pipeline import ImitationConfig, imitate, stages
+from rbil_jax.pipeline.games import get_game
 
 
 def strip_timings(data: dict) -> dict:
@@ -237,7 +238,18 @@ def test_a_craft_task_runs_on_the_craft_map():
     assert ImitationConfig(game="minecraft", task="get_gem",
                            env_overrides={"map": "craft", "max_steps_in_episode": 80}
                            ).env_kwargs["max_steps_in_episode"] == 80
-    rep = imitate(cfg)
+    craft = {"wood", "grass", "iron", "toolshed", "workbench", "factory", "gold", "gem"}
+    game = get_game("minecraft")
+    for role in ("expert", "learner"):
+        env, _ = game.make_env(role, cfg.env_kwargs)
+        assert set(env.fluent_names) == craft
+        env, _ = game.make_env(role, {})
+        assert not {"gold", "gem"} <= set(env.fluent_names)
+
+
+@pytest.mark.slow
+def test_a_craft_task_runs_end_to_end():
+    rep = imitate(ImitationConfig(game="minecraft", task="get_gem", quick=True))
     assert set(rep.learned_dfa.fluents) == {"wood", "grass", "iron", "toolshed", "workbench",
                                             "factory", "gold", "gem"}
     assert 0.0 <= rep["learner.success_rate"] <= 1.0
