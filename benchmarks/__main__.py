@@ -62,6 +62,7 @@ BENCHMARKS = [
     "ball_seeds",
     "pipeline",
     "continuous",
+    "third_party",
     "scaling",
 ]
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)

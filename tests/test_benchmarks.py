@@ -54,6 +54,7 @@ OWN_KEYS = {
     "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
     "continuous": {"rows", "goals"},
+    "third_party": {"runs", "throughput"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores

@@ -169,9 +169,10 @@ def test_auto_reset_at_the_horizon_and_navix_dynamics():
     obs, st = env.reset(jax.random.PRNGKey(1), params)
     ts = inner.reset(jax.random.PRNGKey(1))
     np.testing.assert_array_equal(obs, ng.one_hot_symbolic(ts.observation))
+    navix_step = jax.jit(inner.step)
     for t in range(5):
         obs, st, _, term, trunc, info = env.step(jax.random.PRNGKey(t), st, FORWARD, params)
-        ts = inner.step(ts, FORWARD)
+        ts = navix_step(ts, FORWARD)
         if t < 4:
             np.testing.assert_array_equal(obs, ng.one_hot_symbolic(ts.observation))
     assert bool(trunc) and not bool(term) and int(st.env_state.time) == 0

@@ -136,22 +136,35 @@ TASKS: dict[str, Task] = {
 }
 DEFAULT_TASK = "left_then_right"
 
-#: the game's own PPO settings (``Game.defaults``): the learner PureJaxRL's MinAtar config
-DEFAULTS: dict[str, Any] = {}
-
-
 def minatar_game(name: str = "minatar-breakout"):
     """The MinAtar Breakout :class:`~rbil_jax.pipeline.games.Game` (not registered)."""
     from rbil_jax.pipeline.games import Game
 
     return Game(name, expert_env=Variant("expert"), learner_env=Variant("learner"),
-                fluents=FLUENTS, tasks=TASKS, default_task=DEFAULT_TASK, defaults=DEFAULTS)
+                fluents=FLUENTS, tasks=TASKS, default_task=DEFAULT_TASK)
+
+
+def presets() -> dict[str, Any]:
+    """The variants' PPO presets (maxima: the pipeline's budget stops earlier), by env name:
+    the expert ``breakout-bullets``'s; the learner PureJaxRL's MinAtar config (64 envs x 128
+    steps, 8 minibatches, lr 5e-3, ReLU 64 x 64) with one head per DFA state."""
+    from rbil_jax.learners.networks import Network
+    from rbil_jax.learners.presets import PRESETS
+
+    minatar = PRESETS["default"].replace(
+        num_envs=64, num_steps=128, num_minibatches=8, lr=5e-3, total_timesteps=6_000_000,
+        network=Network(hidden_sizes=(64, 64), activation="relu", dfa_heads=True))
+    return {"breakout-bullets-wall": PRESETS["breakout-bullets"], "Breakout-MinAtar": minatar}
 
 
 def register() -> None:
-    """Register the ``"minatar-breakout"`` game."""
+    """Register the ``"minatar-breakout"`` game and its variants' PPO presets (an existing
+    preset of the same name is kept)."""
+    from rbil_jax.learners.presets import PRESETS
     from rbil_jax.pipeline.games import register_game
 
+    for env_name, config in presets().items():
+        PRESETS.setdefault(env_name, config)
     register_game(minatar_game())
 
 

@@ -126,7 +126,11 @@ class NavixEnv:
         return Box(0.0, 1.0, shape.shape, jnp.float32)
 
     def _reset(self, key: jax.Array) -> Any:
-        return self.env.reset(key).state.replace(cache=None)
+        # a placeholder cache: navix's reset then skips building the RGB one (unused here)
+        from navix.rendering.cache import RenderingCache
+
+        placeholder = RenderingCache(patches=jnp.zeros((0,), jnp.uint8))
+        return self.env.reset(key, placeholder).state.replace(cache=None)
 
     def _obs(self, inner: Any) -> jax.Array:
         return self.encode(self.env.observation_fn(inner))
@@ -300,17 +304,34 @@ def doorkey_game(name: str = "doorkey", tasks: Sequence[str] | None = None):
 
     chosen = TASKS if tasks is None else {t: TASKS[t] for t in tasks}
     return Game(name, expert_env=Variant("expert"), learner_env=Variant("learner"),
-                fluents=FLUENTS, tasks=chosen, default_task=DEFAULT_TASK, defaults=DEFAULTS)
+                fluents=FLUENTS, tasks=chosen, default_task=DEFAULT_TASK)
 
 
-#: the game's own PPO budgets and learning defaults (``Game.defaults``)
-DEFAULTS: dict[str, Any] = {}
+def presets() -> dict[str, Any]:
+    """The variants' PPO presets (maxima: the pipeline's budget stops earlier), by env name:
+    the grid games' shape; the learner with one head per DFA state and the uniform term, as
+    the other variant-B learners."""
+    from rbil_jax.learners.networks import Network
+    from rbil_jax.learners.ppo import PPOConfig
+
+    grid = dict(num_envs=128, num_steps=64, lr=1e-3)
+    return {
+        "doorkey-expert": PPOConfig(**grid, total_timesteps=3_000_000, ent_coef=0.03,
+                                    network=Network(hidden_sizes=(128, 128))),
+        "doorkey-learner": PPOConfig(**grid, total_timesteps=6_000_000, ent_coef=0.05,
+                                     network=Network(hidden_sizes=(128, 128), dfa_heads=True),
+                                     uniform_coef=0.03),
+    }
 
 
 def register() -> None:
-    """Register the ``"doorkey"`` game."""
+    """Register the ``"doorkey"`` game and its variants' PPO presets (an existing preset of
+    the same name is kept)."""
+    from rbil_jax.learners.presets import PRESETS
     from rbil_jax.pipeline.games import register_game
 
+    for env_name, config in presets().items():
+        PRESETS.setdefault(env_name, config)
     register_game(doorkey_game())
 
 

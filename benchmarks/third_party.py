@@ -1,0 +1,182 @@
+"""Third-party JAX envs as games: navix DoorKey (``doorkey``) and gymnax's MinAtar Breakout
+(``minatar-breakout``), each run end to end at its default config (what ``rbil run GAME
+--import MODULE`` does), one seed; and the navix wrapper's env steps/s against navix's own step.
+
+Per game: expert and learner success by the true DFA (sampled actions, and greedy), the
+learner's success by its learned DFA, the learned DFA's states and equivalence with the true
+one, the env steps each training used and why it stopped, and the wall time per stage.
+
+Throughput: random actions in 64 auto-resetting envs for 1000 steps (compile excluded), the
+runs taking turns over several rounds: navix's own ``step`` on ``Navix-DoorKey-6x6-v0``
+(symbolic observation, its auto-reset), our :class:`~rbil_jax.envs.navix_games.NavixEnv` on that
+same navix env, and the two DoorKey variants with their labeller and one-hot observations.
+
+    python -m benchmarks.third_party                       # both games + throughput
+    python -m benchmarks.third_party --games doorkey --merge  # rerun one game, keep the other
+    python -m benchmarks.third_party --smoke               # quick budgets (plumbing only)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+from benchmarks.common import bench_parser, md_table, stored_result, timing_summary, write_result
+
+NAME = "third_party"
+GAMES = {"doorkey": "rbil_jax.envs.navix_games", "minatar-breakout": "rbil_jax.envs.minatar_games"}
+
+
+def run_game(game: str, smoke: bool, seed: int = 0) -> dict[str, Any]:
+    """One ``imitate`` run of ``game`` at its defaults (``quick`` budgets with ``smoke``)."""
+    import importlib
+
+    from rbil_jax.pipeline import ImitationConfig, imitate
+
+    importlib.import_module(GAMES[game])
+    cfg = ImitationConfig(game=game, seed=seed, quick=smoke)
+    t0 = time.perf_counter()
+    rep = imitate(cfg, progress=lambda s: print(s, flush=True), artifacts=False)
+    d = rep.data
+    return {
+        "game": game, "task": d["task"]["name"], "formula": d["task"]["formula"],
+        "logic": d["task"]["logic"], "seed": seed, "wall_s": time.perf_counter() - t0,
+        "timings_s": d["timings_s"],
+        "expert_env": d["expert"]["env"], "learner_env": d["learner"]["env"],
+        "expert_success": d["expert"]["success_rate"],
+        "expert_success_greedy": d["expert"]["evaluation"]["success_rate_greedy"],
+        "learner_success": d["learner"]["success_rate"],
+        "learner_success_greedy": d["learner"]["success_rate_greedy"],
+        "learner_success_learned_dfa": d["learner"]["success_rate_learned_dfa"],
+        "dfa_states": d["dfa"]["n_states"], "true_dfa_states": int(rep.true_dfa.n_states),
+        "dfa_equivalent": d["dfa"]["equivalent"],
+        "dfa_equivalent_until_accept": d["dfa"]["equivalent_until_accept"],
+        "heldout_accuracy": d["dfa"]["heldout_accuracy"],
+        "algorithm": cfg.algorithm, "trace_stop": cfg.trace_stop,
+        "env_steps": {r: d[r]["env_steps"] for r in ("expert", "learner")},
+        "max_env_steps": {r: d[r]["max_env_steps"] for r in ("expert", "learner")},
+        "stop_reason": {r: d[r]["stop_reason"] for r in ("expert", "learner")},
+        "traces": {k: d["traces"][k] for k in ("n_positive", "n_negative")},
+        "command": "python -m benchmarks.third_party " + " ".join(sys.argv[1:]),
+    }
+
+
+def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
+    """Random steps/s (64 envs, auto-reset, compile excluded) of navix's own step and of our
+    wrappers, the runs taking turns for ``rounds`` rounds."""
+    import jax
+    import navix
+
+    from rbil_jax.envs import navix_games as ng
+    from rbil_jax.envs.base import random_policy, rollout
+
+    n, steps = (8, 50) if smoke else (64, 1000)
+    rounds = 1 if smoke else rounds
+    raw = navix.make("Navix-DoorKey-6x6-v0", max_steps=144)
+
+    def navix_own(key):
+        ts = jax.vmap(raw.reset)(jax.random.split(key, n))
+
+        def body(ts, k):
+            a = jax.random.randint(k, (n,), 0, raw.action_space.n)
+            ts = jax.vmap(raw.step)(ts, a)
+            return ts, ts.reward
+
+        return jax.lax.scan(body, ts, jax.random.split(key, steps))[1]
+
+    def ours(env, params):
+        policy = random_policy(env, params)
+        return lambda key: rollout(env, params, policy, key, n, steps, keep=("reward",))[1]
+
+    runs = {"navix step (DoorKey-6x6, symbolic)": navix_own,
+            "NavixEnv, the same navix env": ours(ng.NavixEnv(raw, "raw"), ng.NavixParams(144)),
+            "doorkey-expert (labelled, one-hot grid)": ours(*ng.doorkey("expert")),
+            "doorkey-learner (labelled, one-hot view)": ours(*ng.doorkey("learner"))}
+    fns = {k: jax.jit(f) for k, f in runs.items()}
+    for f in fns.values():
+        jax.block_until_ready(f(jax.random.PRNGKey(0)))
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for r in range(rounds):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(jax.random.PRNGKey(r + 1)))
+            times[k].append(time.perf_counter() - t0)
+    ref = next(iter(times))
+    out = {}
+    for k, ts in times.items():
+        t = timing_summary(ts)
+        per_round = sorted(a / b for a, b in zip(times[ref], ts, strict=True))
+        out[k] = {"steps_per_s_median": n * steps / t["median"], "timing": t,
+                  "vs_navix_per_round_median": per_round[len(per_round) // 2]}
+    return {"num_envs": n, "num_steps": steps, "rounds": rounds, "runs": out}
+
+
+def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
+        stored: dict | None = None) -> dict[str, Any]:
+    chosen = list(GAMES) if games is None else games
+    rows = [run_game(g, smoke) for g in chosen]
+    kept = [r for r in (stored or {}).get("runs", []) if r["game"] not in chosen]
+    rows = sorted(kept + rows, key=lambda r: list(GAMES).index(r["game"]))
+    tp = throughput(smoke) if "doorkey" in chosen or stored is None else stored["throughput"]
+    return {"quick": quick, "smoke": smoke, "runs": rows, "throughput": tp}
+
+
+def _f(x: Any) -> str:
+    return "-" if x is None else f"{x:.3f}" if isinstance(x, float) else str(x)
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = ["## Third-party JAX envs as games (navix DoorKey, gymnax MinAtar Breakout)", "",
+             "Each game at its default config, one seed (`rbil run GAME --import MODULE`); "
+             "success judged by the true DFA over 1000 episodes (sampled actions; greedy in "
+             "brackets).", ""]
+    rows = []
+    for r in result["runs"]:
+        t = r["timings_s"]
+        rows.append([
+            f"{r['game']} / {r['task']}", f"{r['expert_env']} → {r['learner_env']}",
+            f"{_f(r['expert_success'])} ({_f(r['expert_success_greedy'])})",
+            f"{_f(r['learner_success'])} ({_f(r['learner_success_greedy'])})",
+            _f(r["learner_success_learned_dfa"]),
+            f"{r['dfa_states']} (true {r['true_dfa_states']}); "
+            f"{'yes' if r['dfa_equivalent'] else 'no'} / "
+            f"{'yes' if r['dfa_equivalent_until_accept'] else 'no'}",
+            f"{r['env_steps']['expert']:,} ({r['stop_reason']['expert']}) / "
+            f"{r['env_steps']['learner']:,} ({r['stop_reason']['learner']})",
+            ", ".join(f"{k} {v:.0f}" for k, v in t.items() if k != "total"),
+            f"{t['total']:.0f}",
+        ])
+    lines.append(md_table(
+        ["game / task", "expert → learner env", "expert success", "learner success",
+         "learner by learned DFA", "learned DFA states; equivalent / until accept",
+         "env steps expert / learner (stop)", "wall time per stage (s)", "total (s)"], rows))
+    for r in result["runs"]:
+        lines.append(f"\n- `{r['game']}` task `{r['task']}` ({r['logic']}): `{r['formula']}`; "
+                     f"DFA learner {r['algorithm']}, traces stopped at `{r['trace_stop']}`, "
+                     f"{r['traces']['n_positive']} positive / {r['traces']['n_negative']} "
+                     f"negative; command `{r['command']}`.")
+    tp = result["throughput"]
+    lines += ["", f"Env steps/s, random actions, {tp['num_envs']} envs x {tp['num_steps']} "
+              f"steps, auto-reset, compile excluded; median of {tp['rounds']} rounds taking "
+              "turns, and the per-round ratio to navix's own step:", ""]
+    lines.append(md_table(["env", "steps/s (median)", "vs navix's step (per round)"], [
+        [k, f"{v['steps_per_s_median']:,.0f}", f"{v['vs_navix_per_round_median']:.2f}x"]
+        for k, v in tp["runs"].items()]))
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = bench_parser(__doc__, NAME)
+    p.add_argument("--games", nargs="+", choices=list(GAMES), default=None)
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored rows of the games not rerun")
+    a = p.parse_args()
+    stored = stored_result(NAME, a.smoke) if a.merge else None
+    result = run(a.quick, a.smoke, a.games, stored)
+    write_result(NAME, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
