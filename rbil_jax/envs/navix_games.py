@@ -214,7 +214,9 @@ def doorkey_labeller(state: NavixState, action: Any, next_state: NavixState,
     return jnp.stack([jnp.any(picked), jnp.any(opened), reached])
 
 
-def _actions(role: str) -> tuple[Callable, ...]:
+def action_set(role: str) -> tuple[Callable, ...]:
+    """navix action functions of the ``"expert"`` or ``"learner"`` variant (see
+    :data:`ACTIONS`)."""
     from navix import actions as A
 
     if role == "expert":  # turn, and step forward, right, back, left without turning
@@ -259,7 +261,7 @@ def doorkey(role: str, size: int = 6, random_start: bool = False,
               else navix.observations.symbolic_first_person)
     name = f"Navix-DoorKey-{'Random-' if random_start else ''}{size}x{size}-v0"
     inner = navix.make(name, max_steps=horizon, observation_fn=obs_fn,
-                       action_set=_actions(role))
+                       action_set=action_set(role))
     env = Labelled(NavixEnv(inner, f"doorkey-{role}", one_hot_symbolic), FLUENTS,
                    doorkey_labeller)
     env.exclusive_fluents = True  # one action, one event: the bolt's shaping counts these
