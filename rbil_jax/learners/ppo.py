@@ -244,7 +244,7 @@ class Trainer(NamedTuple):
 
 
 METRIC_NAMES = (
-    "episode_return", "episode_length", "episodes", "goal_success", "failure",
+    "episode_return", "episode_length", "episodes", "goal_success", "failure", "reward",
     "actor_loss", "value_loss", "entropy", "approx_kl", "env_steps", "novelty_bonus",
     "nonfinite",
 )
@@ -558,7 +558,7 @@ def update_step(setup: _Setup) -> Callable[[RunnerState], tuple[RunnerState, dic
             **_episode_metrics(traj),
             "actor_loss": pg.mean(), "value_loss": v_loss.mean(), "entropy": ent.mean(),
             "approx_kl": kl.mean(), "env_steps": config.batch_size * (runner.update + 1),
-            "novelty_bonus": traj["bonus"].mean(),
+            "novelty_bonus": traj["bonus"].mean(), "reward": traj["reward"].mean(),
             "nonfinite": jnp.logical_or(jnp.any(nonfinite), jnp.logical_not(params_ok)),
         }
         metrics = {k: metrics[k] for k in METRIC_NAMES}
