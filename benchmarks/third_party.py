@@ -1,6 +1,6 @@
 """Third-party JAX envs as games: navix DoorKey (``doorkey``) and gymnax's MinAtar Breakout
-(``minatar-breakout``), each run end to end at its default config (what ``rbil run GAME
---import MODULE`` does), one seed; and the navix wrapper's env steps/s against navix's own step.
+(``minatar-breakout``), each run end to end at its default config (what ``rbil run GAME``
+does), one seed; and the navix wrapper's env steps/s against navix's own step.
 
 Per game: expert and learner success by the true DFA (sampled actions, and greedy), the
 learner's success by its learned DFA, the learned DFA's states and equivalence with the true
@@ -13,7 +13,7 @@ same navix env, and the two DoorKey variants with their labeller and one-hot obs
 
     python -m benchmarks.third_party                       # both games + throughput
     python -m benchmarks.third_party --games doorkey --merge  # rerun one game, keep the other
-    python -m benchmarks.third_party --smoke               # quick budgets (plumbing only)
+    python -m benchmarks.third_party --smoke               # tiny throughput only (plumbing)
 """
 
 from __future__ import annotations
@@ -25,16 +25,13 @@ from typing import Any
 from benchmarks.common import bench_parser, md_table, stored_result, timing_summary, write_result
 
 NAME = "third_party"
-GAMES = {"doorkey": "rbil_jax.envs.navix_games", "minatar-breakout": "rbil_jax.envs.minatar_games"}
+GAMES = ("doorkey", "minatar-breakout")  # rbil_jax.envs.navix_games, rbil_jax.envs.minatar_games
 
 
 def run_game(game: str, smoke: bool, seed: int = 0) -> dict[str, Any]:
     """One ``imitate`` run of ``game`` at its defaults (``quick`` budgets with ``smoke``)."""
-    import importlib
-
     from rbil_jax.pipeline import ImitationConfig, imitate
 
-    importlib.import_module(GAMES[game])
     cfg = ImitationConfig(game=game, seed=seed, quick=smoke)
     t0 = time.perf_counter()
     rep = imitate(cfg, progress=lambda s: print(s, flush=True), artifacts=False)
@@ -114,11 +111,18 @@ def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
 
 def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
         stored: dict | None = None) -> dict[str, Any]:
-    chosen = list(GAMES) if games is None else games
+    """The games' rows (``games``, default all; none with ``smoke``: their quick runs are the
+    slow tests') and the throughput (``None`` without navix, the envs extra)."""
+    import importlib.util
+
+    chosen = ([] if smoke else list(GAMES)) if games is None else games
     rows = [run_game(g, smoke) for g in chosen]
     kept = [r for r in (stored or {}).get("runs", []) if r["game"] not in chosen]
     rows = sorted(kept + rows, key=lambda r: list(GAMES).index(r["game"]))
-    tp = throughput(smoke) if "doorkey" in chosen or stored is None else stored["throughput"]
+    if stored is not None and "doorkey" not in chosen:
+        tp = stored["throughput"]
+    else:
+        tp = throughput(smoke) if importlib.util.find_spec("navix") else None
     return {"quick": quick, "smoke": smoke, "runs": rows, "throughput": tp}
 
 
@@ -128,14 +132,15 @@ def _f(x: Any) -> str:
 
 def markdown(result: dict[str, Any]) -> str:
     lines = ["## Third-party JAX envs as games (navix DoorKey, gymnax MinAtar Breakout)", "",
-             "Each game at its default config, one seed (`rbil run GAME --import MODULE`); "
+             "Each game at its default config (`rbil run GAME`), one seed (the task's column); "
              "success judged by the true DFA over 1000 episodes (sampled actions; greedy in "
              "brackets).", ""]
     rows = []
     for r in result["runs"]:
         t = r["timings_s"]
         rows.append([
-            f"{r['game']} / {r['task']}", f"{r['expert_env']} → {r['learner_env']}",
+            f"{r['game']} / {r['task']} (seed {r['seed']})",
+            f"{r['expert_env']} → {r['learner_env']}",
             f"{_f(r['expert_success'])} ({_f(r['expert_success_greedy'])})",
             f"{_f(r['learner_success'])} ({_f(r['learner_success_greedy'])})",
             _f(r["learner_success_learned_dfa"]),
@@ -157,6 +162,9 @@ def markdown(result: dict[str, Any]) -> str:
                      f"{r['traces']['n_positive']} positive / {r['traces']['n_negative']} "
                      f"negative; command `{r['command']}`.")
     tp = result["throughput"]
+    if tp is None:
+        return "\n".join(lines + ["", "Env steps/s: not measured (navix, the envs extra, is not "
+                                   'installed: `pip install -e ".[envs]"`).'])
     lines += ["", f"Env steps/s, random actions, {tp['num_envs']} envs x {tp['num_steps']} "
               f"steps, auto-reset, compile excluded; median of {tp['rounds']} rounds taking "
               "turns, and the per-round ratio to navix's own step:", ""]

@@ -212,11 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
         TRACE_STOPS,
         ImitationConfig,
     )
-    from rbil_jax.pipeline.games import games
+    from rbil_jax.pipeline.games import ENVS_EXTRA, OPTIONAL_GAMES, games
 
     GAMES = games()
+    optional = sorted(set(OPTIONAL_GAMES) - set(GAMES))
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
-    r.add_argument("game", help=f"a registered game ({', '.join(sorted(GAMES))}, or one that "
+    r.add_argument("game", help=f"a registered game ({', '.join(sorted(GAMES))}; "
+                   f"{', '.join(optional)} with the envs extra, {ENVS_EXTRA}; or one that "
                    "--import registers)")
     r.add_argument("--out", help="output folder (default runs/<game>-<time>)")
     r.add_argument("--seed", type=int, default=0)

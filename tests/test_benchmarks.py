@@ -578,3 +578,14 @@ def test_stored_results_are_strict_json():
 
     for path in sorted(REAL.glob("*.json")):
         json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_third_party_markdown_renders_the_stored_runs():
+    from benchmarks import third_party
+
+    data = json.loads((REAL / "third_party.json").read_text())
+    md = third_party.markdown(data)
+    assert data["runs"]
+    for r in data["runs"]:
+        assert f"| {r['game']} / {r['task']} (seed {r['seed']}) |" in md
+    assert "not measured" in third_party.markdown({**data, "throughput": None})

@@ -113,3 +113,45 @@ def test_an_env_without_sensors_needs_a_labeller():
     with pytest.raises(ValueError, match="no fluent_names/fluents"):
         validate(line_game(labeller=None, fluents=None, tasks={"t": games.Task(
             "t", "F left", "ltlf", ("left", "right"))}))
+
+
+# --------------------------------------------------------------------------------------------
+# games over third-party envs (the envs extra): registered on first use, never eagerly
+# --------------------------------------------------------------------------------------------
+
+
+def test_third_party_games_are_not_imported_eagerly():
+    import subprocess
+    import sys
+
+    code = ("import sys, rbil_jax, rbil_jax.pipeline, rbil_jax.cli\n"
+            "rbil_jax.cli.build_parser(); rbil_jax.pipeline.games.games()\n"
+            "print(sorted(m for m in ('navix', 'gymnax', 'rbil_jax.envs.navix_games',\n"
+            "                         'rbil_jax.envs.minatar_games') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("name,package,module", [
+    ("doorkey", "navix", "rbil_jax.envs.navix_games"),
+    ("minatar-breakout", "gymnax", "rbil_jax.envs.minatar_games"),
+])
+def test_an_optional_game_without_its_package_names_the_extra(name, package, module,
+                                                              monkeypatch, tmp_path, capsys):
+    import sys
+
+    from rbil_jax.cli import main
+
+    games.games()  # the built-in games loaded before the registry is swapped
+    monkeypatch.setattr(games, "_GAMES", {k: v for k, v in games._GAMES.items() if k != name})
+    monkeypatch.setitem(sys.modules, package, None)  # as if not installed
+    monkeypatch.delitem(sys.modules, module, raising=False)
+    with pytest.raises(ValueError, match=rf'{name!r} needs {package}.*pip install -e "\.\[envs\]"'):
+        get_game(name)
+    with pytest.raises(ModuleNotFoundError, match=r'the envs extra: pip install -e "\.\[envs\]"'):
+        __import__(module)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", name, "--quick", "--out", "o"]) == 2
+    assert 'pip install -e ".[envs]"' in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

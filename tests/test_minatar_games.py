@@ -10,9 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rbil_jax.envs import minatar_games as mg
-from rbil_jax.envs.breakout import FIRE, LEFT, NOP, RIGHT
-from rbil_jax.pipeline.games import get_game, validate
+pytest.importorskip("gymnax")  # the envs extra
+
+from rbil_jax.envs import minatar_games as mg  # noqa: E402
+from rbil_jax.envs.breakout import FIRE, LEFT, NOP, RIGHT  # noqa: E402
+from rbil_jax.pipeline.games import get_game, validate  # noqa: E402
 
 
 def expected_events(before: np.ndarray, after: np.ndarray) -> tuple[bool, bool]:
@@ -132,11 +134,16 @@ def test_variants_differ_and_registration_validates():
         game.make_env("expert", {"cols": 4})
 
 
-def test_minatar_game_runs_end_to_end(tmp_path):
-    from rbil_jax.pipeline import imitate
+@pytest.mark.slow
+def test_rbil_run_minatar_breakout_quick_end_to_end(tmp_path, capsys):
+    import json
 
-    rep = imitate("minatar-breakout", {"quick": True}, out_dir=tmp_path, artifacts=False)
-    assert rep["task.name"] == "left_then_right" and rep["learner.env"] == "Breakout-MinAtar"
+    from rbil_jax.cli import main
+
+    out = tmp_path / "r"
+    assert main(["run", "minatar-breakout", "--quick", "--quiet", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["task"]["name"] == "left_then_right"
+    assert rep["learner"]["env"] == "Breakout-MinAtar"
     for role in ("expert", "learner"):
-        assert 0.0 <= rep[f"{role}.success_rate"] <= 1.0
-    assert (tmp_path / "report.json").exists()
+        assert 0.0 <= rep[role]["success_rate"] <= 1.0

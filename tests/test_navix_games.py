@@ -10,8 +10,10 @@ import jax
 import numpy as np
 import pytest
 
-from rbil_jax.envs import navix_games as ng
-from rbil_jax.pipeline.games import get_game, validate
+pytest.importorskip("navix")  # the envs extra
+
+from rbil_jax.envs import navix_games as ng  # noqa: E402
+from rbil_jax.pipeline.games import get_game, validate  # noqa: E402
 
 TURN_LEFT, TURN_RIGHT, FORWARD, PICKUP, DROP, TOGGLE = range(6)  # the learner's actions
 MOVES = ((0, 1), (1, 0), (0, -1), (-1, 0))  # navix's directions: east, south, west, north
@@ -186,12 +188,34 @@ def test_registration_validates_and_refuses_bad_overrides():
         ng.doorkey("learner", size=7)
 
 
-def test_doorkey_runs_end_to_end(tmp_path):
-    from rbil_jax.pipeline import imitate
+def test_the_registry_registers_doorkey_through_register_game(monkeypatch):
+    """Asked for by name, the game comes from importing its module, which registers it with
+    the public register_game, as a user's module would."""
+    import sys
 
-    rep = imitate("doorkey", {"quick": True}, out_dir=tmp_path, artifacts=False)
-    assert rep["task.fluents"] == list(ng.FLUENTS)
-    assert rep["expert.env"] == "doorkey-expert" and rep["learner.env"] == "doorkey-learner"
+    from rbil_jax.pipeline import games
+
+    seen = []
+    games.games()  # the built-in games loaded before the registry is swapped
+    monkeypatch.setattr(games, "_GAMES", {k: v for k, v in games._GAMES.items()
+                                           if k != "doorkey"})
+    monkeypatch.delitem(sys.modules, "rbil_jax.envs.navix_games")
+    real = games.register_game
+    monkeypatch.setattr(games, "register_game", lambda g, **kw: seen.append(g.name) or
+                        real(g, **kw))
+    game = get_game("doorkey")
+    assert seen == ["doorkey"] and set(game.tasks) == {"key_door_goal", "key_twice"}
+
+
+@pytest.mark.slow
+def test_rbil_run_doorkey_quick_end_to_end(tmp_path, capsys):
+    import json
+
+    from rbil_jax.cli import main
+
+    assert main(["run", "doorkey", "--quick", "--quiet", "--out", str(tmp_path / "r")]) == 0
+    rep = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert rep["task"]["fluents"] == list(ng.FLUENTS)
+    assert (rep["expert"]["env"], rep["learner"]["env"]) == ("doorkey-expert", "doorkey-learner")
     for role in ("expert", "learner"):
-        assert 0.0 <= rep[f"{role}.success_rate"] <= 1.0
-    assert (tmp_path / "report.json").exists()
+        assert 0.0 <= rep[role]["success_rate"] <= 1.0

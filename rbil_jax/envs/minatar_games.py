@@ -1,11 +1,11 @@
 """gymnax's own MinAtar Breakout as a learner: the game ``"minatar-breakout"``.
 
-Importing this module registers the game (gymnax is a dev dependency)::
-
-    import rbil_jax.envs.minatar_games
-    report = rbil_jax.imitate("minatar-breakout", {"quick": True})
-
-or on the command line: ``rbil run minatar-breakout --import rbil_jax.envs.minatar_games``.
+Importing this module registers the game through the public registry
+(:func:`~rbil_jax.pipeline.games.register_game`); the registry imports it the first time the
+game ``"minatar-breakout"`` is asked for, so ``rbil_jax.imitate("minatar-breakout", {"quick":
+True})`` and ``rbil run minatar-breakout --quick`` need nothing more. gymnax is in the ``envs``
+extra (``pip install -e ".[envs]"``); without it, importing this module or asking for the game
+says so.
 
 **The wall.** gymnax's ``Breakout-MinAtar`` (``gymnax.make``, its dynamics unchanged) is a
 ``10 x 10`` grid: row 0 empty, three rows of ten bricks in rows 1-3, five empty rows, the
@@ -45,6 +45,13 @@ import jax.numpy as jnp
 from rbil_jax.envs.base import Box, Task
 from rbil_jax.envs.breakout import BreakoutBullets
 from rbil_jax.envs.wrappers import Labelled
+
+try:
+    import gymnax
+except ModuleNotFoundError as e:  # the optional extra: say which
+    raise ModuleNotFoundError(
+        'rbil_jax.envs.minatar_games needs gymnax, the envs extra: pip install -e ".[envs]"',
+        name="gymnax") from e
 
 FLUENTS = ("left_clear", "right_clear")
 #: MinAtar's wall: rows 1-3 of its 10 x 10 grid, ten bricks wide
@@ -111,8 +118,6 @@ class Variant:
             env = WallBullets(**WALL)
             params, labeller = env.default_params, bullets_labeller
         else:
-            import gymnax
-
             env, params = gymnax.make("Breakout-MinAtar")
             labeller = minatar_labeller
         fixed = sorted(set(overrides) & set(WALL))

@@ -1,13 +1,11 @@
 """navix (JAX MiniGrid) as games: any navix env as a gymnax >= 1.0 env, and DoorKey as the game
 ``"doorkey"``.
 
-Importing this module registers the game (navix is the ``envs`` extra: ``pip install
-"rbil_jax[envs]"``)::
-
-    import rbil_jax.envs.navix_games
-    report = rbil_jax.imitate("doorkey", {"quick": True})
-
-or on the command line: ``rbil run doorkey --import rbil_jax.envs.navix_games``.
+Importing this module registers the game through the public registry
+(:func:`~rbil_jax.pipeline.games.register_game`); the registry imports it the first time the
+game ``"doorkey"`` is asked for, so ``rbil_jax.imitate("doorkey", {"quick": True})`` and
+``rbil run doorkey --quick`` need nothing more. navix is the ``envs`` extra (``pip install -e
+".[envs]"``); without it, importing this module or asking for the game says so.
 
 :class:`NavixEnv` plays a navix environment unchanged (its own ``transitions_fn``,
 ``reward_fn``, ``termination_fn`` and ``action_set``, no fork) behind the gymnax API the
@@ -59,6 +57,13 @@ from flax import struct
 
 from rbil_jax.envs.base import Box, Discrete, Task
 from rbil_jax.envs.wrappers import Labelled
+
+try:
+    import navix
+except ModuleNotFoundError as e:  # the optional extra: say which
+    raise ModuleNotFoundError(
+        'rbil_jax.envs.navix_games needs navix, the envs extra: pip install -e ".[envs]"',
+        name="navix") from e
 
 FLUENTS = ("has_key", "door_open", "at_goal")
 #: navix's symbolic observation: tags 0..10 (``EntityIds``), entity states 0..3
@@ -180,8 +185,6 @@ class NavixEnv:
 
     def render(self, state: NavixState, params: Any = None) -> np.ndarray:
         """``uint8[H * 8, W * 8, 3]``: navix's RGB picture of the whole grid."""
-        import navix
-
         inner = state.navix
         inner = inner.replace(cache=navix.rendering.cache.RenderingCache.init(inner.grid))
         return np.asarray(navix.observations.rgb(inner))
@@ -248,8 +251,6 @@ def doorkey(role: str, size: int = 6, random_start: bool = False,
     Raises:
       ValueError: an unknown role or size, a horizon below 1.
     """
-    import navix
-
     if role not in ACTIONS:
         raise ValueError(f"unknown DoorKey role {role!r}; valid: {sorted(ACTIONS)}")
     if size not in SIZES:

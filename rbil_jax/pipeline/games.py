@@ -11,6 +11,7 @@ env's sensors are its own ``fluent_names`` / ``fluents(state)`` (our envs), a la
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -231,6 +232,13 @@ def _check_task(game: Game, task: Task, names: tuple[str, ...]) -> None:
 
 _GAMES: dict[str, Game] = {}
 _BUILTIN: list[Callable[[], Game]] = []
+#: games over third-party envs, registered (by ``register_game``) when their module is first
+#: imported: game name -> (that module, the package it needs)
+OPTIONAL_GAMES: dict[str, tuple[str, str]] = {
+    "doorkey": ("rbil_jax.envs.navix_games", "navix"),
+    "minatar-breakout": ("rbil_jax.envs.minatar_games", "gymnax"),
+}
+ENVS_EXTRA = 'pip install -e ".[envs]"'
 
 
 def register_game(game: Game, validate_now: bool = True) -> Game:
@@ -251,21 +259,43 @@ def _load_builtin() -> None:
         register_game(_BUILTIN.pop(0)(), validate_now=False)
 
 
+def _load_optional(name: str) -> None:
+    """Import the module that registers the optional game ``name``.
+
+    Raises:
+      ValueError: its package is not installed (the extra to install named).
+    """
+    module, package = OPTIONAL_GAMES[name]
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if (e.name or "").split(".")[0] != package:
+            raise
+        raise ValueError(f"game {name!r} needs {package}, which is not installed; install the "
+                         f"envs extra: {ENVS_EXTRA}") from e
+
+
 def games() -> dict[str, Game]:
-    """The registered games by name."""
+    """The registered games by name (an optional game of :data:`OPTIONAL_GAMES` once its
+    module is imported)."""
     _load_builtin()
     return dict(_GAMES)
 
 
 def get_game(name: str) -> Game:
-    """The registered game ``name``.
+    """The registered game ``name``; an optional game (:data:`OPTIONAL_GAMES`) is registered
+    first by importing its module.
 
     Raises:
-      ValueError: an unknown name (the valid ones listed).
+      ValueError: an unknown name (the valid ones listed), or an optional game whose package
+        is not installed (the extra named).
     """
     _load_builtin()
+    if name not in _GAMES and name in OPTIONAL_GAMES:
+        _load_optional(name)
     if name not in _GAMES:
-        raise ValueError(f"unknown game {name!r}; valid: {sorted(_GAMES)}")
+        valid = sorted(set(_GAMES) | set(OPTIONAL_GAMES))
+        raise ValueError(f"unknown game {name!r}; valid: {valid}")
     return _GAMES[name]
 
 
