@@ -501,6 +501,9 @@ def _success_text(game: str, expert: float, learner: float) -> str:
 # the project's performance goals
 # --------------------------------------------------------------------------------------------
 
+#: learner success goals (true DFA, sampled actions) of the third-party games' default runs
+THIRD_PARTY_SUCCESS = {"doorkey": 0.95, "minatar-breakout": 0.9}
+
 # (id, benchmark whose JSON holds the figure, the goal as stated)
 GOALS: list[tuple[str, str, str]] = [
     ("ltlf_time", "ltlf_compile",
@@ -532,6 +535,9 @@ GOALS: list[tuple[str, str, str]] = [
       for game, limit in PIPELINE_LIMITS_S.items()],
     *[(f"success_{game}", "pipeline", _success_text(game, *limits))
       for game, limits in SUCCESS_GOALS.items()],
+    *[(f"third_party_{game}", "third_party",
+       f"`rbil run {game}` learner >= {limit:g} success, true DFA (third-party env)")
+      for game, limit in THIRD_PARTY_SUCCESS.items()],
     ("continuous_learner", "continuous",
      f"continuous brax learner >= {CONTINUOUS_SUCCESS:g} success, true DFA (`rbil run "
      "sapientino --learner continuous`)"),
@@ -760,7 +766,26 @@ def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
                  p["success_sampled"] >= CONTINUOUS_SUCCESS, value=p["success_sampled"])]
 
 
+def _goals_third_party(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """One goal per third-party game: its run's learner success (the mean over its runs'
+    seeds), ``None`` where the game has not run."""
+    out = []
+    for game, limit in THIRD_PARTY_SUCCESS.items():
+        runs = [row for row in r.get("runs", []) if row.get("game") == game]
+        if not runs:
+            out.append(goal(f"third_party_{game}", "not measured yet", None))
+            continue
+        vals = [row["learner_success"] for row in runs]
+        mean = sum(vals) / len(vals)
+        seeds = ", ".join(str(row["seed"]) for row in runs)
+        out.append(goal(f"third_party_{game}",
+                        f"{mean:.3f} (seed{'s' if len(runs) > 1 else ''} {seeds}; expert "
+                        f"{runs[0]['expert_success']:.3f})", mean >= limit, value=mean))
+    return out
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
+    "third_party": _goals_third_party,
     "continuous": _goals_continuous,
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,

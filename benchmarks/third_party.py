@@ -22,7 +22,15 @@ import sys
 import time
 from typing import Any
 
-from benchmarks.common import bench_parser, md_table, stored_result, timing_summary, write_result
+from benchmarks.common import (
+    bench_parser,
+    goal_lines,
+    machine_info,
+    md_table,
+    stored_result,
+    timing_summary,
+    write_result,
+)
 
 NAME = "third_party"
 GAMES = ("doorkey", "minatar-breakout")  # rbil_jax.envs.navix_games, rbil_jax.envs.minatar_games
@@ -56,6 +64,7 @@ def run_game(game: str, smoke: bool, seed: int = 0) -> dict[str, Any]:
         "stop_reason": {r: d[r]["stop_reason"] for r in ("expert", "learner")},
         "traces": {k: d["traces"][k] for k in ("n_positive", "n_negative")},
         "command": "python -m benchmarks.third_party " + " ".join(sys.argv[1:]),
+        "measured": machine_info()["date"],
     }
 
 
@@ -160,7 +169,8 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"\n- `{r['game']}` task `{r['task']}` ({r['logic']}): `{r['formula']}`; "
                      f"DFA learner {r['algorithm']}, traces stopped at `{r['trace_stop']}`, "
                      f"{r['traces']['n_positive']} positive / {r['traces']['n_negative']} "
-                     f"negative; command `{r['command']}`.")
+                     f"negative; command `{r['command']}`, measured {r.get('measured', '?')}.")
+    lines += ["", *goal_lines(NAME, result)]
     tp = result["throughput"]
     if tp is None:
         return "\n".join(lines + ["", "Env steps/s: not measured (navix, the envs extra, is not "
@@ -180,7 +190,7 @@ def main() -> None:
     p.add_argument("--merge", action="store_true",
                    help="keep the stored rows of the games not rerun")
     a = p.parse_args()
-    stored = stored_result(NAME, a.smoke) if a.merge else None
+    stored = stored_result(NAME, a.smoke, row_keys=("runs",)) if a.merge else None
     result = run(a.quick, a.smoke, a.games, stored)
     write_result(NAME, result, markdown(result), smoke=a.smoke)
     print(markdown(result))
