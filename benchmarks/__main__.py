@@ -63,6 +63,7 @@ BENCHMARKS = [
     "pipeline",
     "continuous",
     "scaling",
+    "kill_resume",
 ]
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)
 

@@ -4,7 +4,8 @@ Subcommands:
 
 - ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
   [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
-  --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
+  --no-prefixes] [--learner grid|continuous] [--episodes N] [--chunk-updates N] [--quick]
+  [--resume]
   [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
   the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that
   registers games first; progress bars on a terminal, plain lines otherwise, nothing with
@@ -117,6 +118,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["task"] = args.task
     if args.episodes:
         options["n_episodes"] = args.episodes
+    if args.chunk_updates is not None:
+        options["chunk_updates"] = args.chunk_updates
     try:
         cfg = ImitationConfig(game=args.game, **options)
         traces = TraceSet.load(args.traces) if args.traces else None
@@ -251,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
+    r.add_argument("--chunk-updates", dest="chunk_updates", type=int,
+                   help="PPO updates between training checkpoints (default "
+                   f"{defaults.chunk_updates}); a killed run resumes from the last one")
     r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
                    help="flip each collected trace's label with this probability (learn with "
                    "--algorithm maxsat or edsm_noisy)")

@@ -54,6 +54,7 @@ OWN_KEYS = {
     "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
     "continuous": {"rows", "goals"},
+    "kill_resume": {"kills", "tally", "missed", "segments_s", "chains", "problems"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores

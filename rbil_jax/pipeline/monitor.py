@@ -111,11 +111,14 @@ def _fmt(v: Any) -> str:
 class JsonlLogger:
     """Writes every figure as one JSON line (strict JSON) to ``path``, appending: lines of
     ``{"kind": "metrics" | "figures" | "image", "stage", "step", "values"}``. Each line is
-    flushed as written, so a killed run loses at most the line being written."""
+    flushed as written, so a killed run loses at most the line being written; a partial last
+    line such a run left is cut off when the log is opened again (a resumed run appends after
+    the last whole line)."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        _cut_partial_line(self.path)
         self._fh = open(self.path, "a")  # noqa: SIM115 - kept open for the run, closed by close
 
     def _write(self, record: dict) -> None:
@@ -133,6 +136,17 @@ class JsonlLogger:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def _cut_partial_line(path: Path) -> None:
+    """Truncate ``path`` after its last newline (nothing when it ends in one or is absent)."""
+    try:
+        with open(path, "rb+") as fh:
+            data = fh.read()
+            if data and not data.endswith(b"\n"):
+                fh.truncate(data.rfind(b"\n") + 1)
+    except FileNotFoundError:
+        pass
 
 
 class Monitor:
