@@ -139,15 +139,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         loggers = make_loggers(args.log, out, config=cfg.to_dict())
     except ValueError as e:
         raise UsageError(str(e)) from e
+    except OSError as e:
+        raise _write_error(out, e) from e
     try:
         imitate(cfg, out_dir=out, resume=args.resume, progress=display_for(args.quiet),
                 traces=traces, learned_dfa=dfa, loggers=loggers)
     except OSError as e:  # a full disk, a folder that refuses writes: earlier files are intact
-        raise UsageError(f"cannot write the run to {out}: {e.strerror or e} "
-                         f"({e.filename or 'a file'}); the files written so far are intact, "
-                         "rerun with --resume once writes work") from e
+        raise _write_error(out, e) from e
     print(f"wrote {out}/report.json")
     return 0
+
+
+def _write_error(out, e: OSError) -> UsageError:
+    """The error of a run whose folder ``out`` refused a write (every write is atomic, so the
+    files written before are whole)."""
+    again = "rerun with --resume" if (out / "config.json").exists() else "rerun"
+    return UsageError(f"cannot write the run to {out}: {e.strerror or e} "
+                      f"({e.filename or 'a file'}); the files written so far are intact, "
+                      f"{again} once writes work")
 
 
 def _import_modules(names: list[str] | None) -> None:

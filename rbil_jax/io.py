@@ -13,24 +13,44 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` via a temporary file in the same folder (``.<name>.*.tmp``,
     flushed to disk) and ``os.replace``, then sync the folder: a crash leaves the old file or
     the new one, never a part of either (at most a temporary file, which the pipeline removes
-    when it next opens the folder)."""
+    when it next opens the folder).
+
+    Raises:
+      OSError: the write failed (a full disk, a folder that refuses writes), with ``filename``
+        the path: the old file, if any, is left as it was and the temporary file removed.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise _naming(e, path) from e
+    try:
+        _write_synced(fd, data)
         os.replace(tmp, path)
         _sync_dir(path.parent)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError):
+            raise _naming(e, path) from e
         raise
     return path
+
+
+def _write_synced(fd: int, data: bytes) -> None:
+    """Write all of ``data`` to the open file ``fd``, flush it to disk and close it."""
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _naming(e: OSError, path: Path) -> OSError:
+    """``e`` as an ``OSError`` of the same errno whose ``filename`` is ``path``."""
+    return OSError(e.errno, e.strerror or str(e), str(path))
 
 
 def _sync_dir(folder: Path) -> None:
