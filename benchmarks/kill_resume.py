@@ -12,9 +12,11 @@ and a uniform offset within that segment's duration; the run is watched (its pla
 lines, and ``report.json`` for ``artifacts``) and killed that long after the segment starts.
 Kills are grouped into chains, one fresh run folder each, in segment order: the fresh run
 takes the first kill, each ``--resume`` the next, a last ``--resume`` finishes. A kill lands in
-the segment the run was actually in when the signal went (the tally counts those); a run that
-finishes first is a miss. A run killed before it wrote ``config.json`` holds nothing to resume,
-and is rerun as it was started (``rbil run --resume`` refuses a folder without a run).
+the segment the run was actually in when the signal went (the tally counts those); a resumed
+run that skips the planned segment (written before) is killed in the first later one it runs;
+a run that finishes first is a miss, and missed kills are planned again in further chains. A
+run killed before it wrote ``config.json`` holds nothing to resume, and is rerun as it was
+started (``rbil run --resume`` refuses a folder without a run).
 
 After every kill the folder is checked (:func:`check_folder`): each ``*.json`` parses as strict
 JSON, ``metrics.jsonl`` is whole lines of strict JSON, each ``*.msgpack`` checkpoint restores,
@@ -167,14 +169,17 @@ def run_to_end(cmd: list[str], out: Path, env: dict[str, str]) -> Run:
 
 
 def run_and_kill(cmd: list[str], out: Path, env: dict[str, str], kill: Kill) -> Run:
-    """Run ``cmd`` and SIGKILL it ``kill.offset`` s after its ``kill.segment`` begins (a run
-    that ends first, or never enters the segment, is not killed)."""
+    """Run ``cmd`` and SIGKILL it ``kill.offset`` s after its ``kill.segment`` begins, or the
+    first later segment, when a resumed run skips that one (a run that ends first is not
+    killed)."""
     w = spawn(cmd, out, env)
     deadline = None
+    targets = SEGMENTS[SEGMENTS.index(kill.segment):]
     while w.proc.poll() is None:
         w.poll()
-        if deadline is None and kill.segment in w.events:
-            deadline = w.events[kill.segment] + kill.offset
+        begun = [w.events[s] for s in targets if s in w.events]
+        if deadline is None and begun:
+            deadline = min(begun) + kill.offset
         if deadline is not None and w.now() >= deadline:
             seg, at = w.segment(), w.now()
             w.proc.send_signal(signal.SIGKILL)
@@ -382,9 +387,14 @@ def experiment(n_kills: int, game: str = "sapientino", seed: int = 3, kill_seed:
     env = run_env()
     try:
         expected, spans, base_s = baseline(game, seed, tmp / "baseline", env, extra)
-        chains = [chain(game, seed, tmp / f"chain{i}", kills, env, expected, extra)
-                  for i, kills in enumerate(plan(n_kills, spans, random.Random(kill_seed),
-                                                 per_chain))]
+        rng, chains = random.Random(kill_seed), []
+        for _ in range(3):  # kills a finished run missed are planned again (twice at most)
+            missing = n_kills - sum(k["landed"] is not None for c in chains for k in c["kills"])
+            if missing <= 0:
+                break
+            chains += [chain(game, seed, tmp / f"chain{len(chains) + i}", kills, env,
+                             expected, extra)
+                       for i, kills in enumerate(plan(missing, spans, rng, per_chain))]
     finally:
         if work is None:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -112,15 +112,48 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def read_json(path: str | os.PathLike) -> Any:
-    """Read a JSON file; ``ValueError`` naming the file on a missing file or bad JSON."""
+#: the largest JSON file :func:`read_json` reads (bytes)
+MAX_JSON_BYTES = 256 * 2**20
+
+
+def parse_json(text: str | bytes, what: str = "JSON text") -> Any:
+    """Parse strict JSON (no ``NaN`` / ``Infinity``, as :func:`atomic_write_json` writes).
+
+    Raises:
+      ValueError: naming ``what``: not UTF-8 (a binary file), not valid or not strict JSON,
+        nested too deeply to parse.
+    """
+    def refuse(token: str) -> Any:
+        raise ValueError(f"{what} holds {token}, which strict JSON does not allow (null is "
+                         "the undefined figure)")
+
     try:
-        with open(path) as fh:
-            return json.load(fh)
+        if isinstance(text, bytes):
+            text = text.decode("utf-8")
+        return json.loads(text, parse_constant=refuse)
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{what} is not UTF-8 text (a binary file?): {e}") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{what} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise ValueError(f"{what} nests too deeply to read") from None
+
+
+def read_json(path: str | os.PathLike, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """Read a strict JSON file (:func:`parse_json`) of at most ``max_bytes`` bytes.
+
+    Raises:
+      ValueError: naming the file: missing or unreadable, larger than ``max_bytes``, or not
+        strict JSON.
+    """
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
     except OSError as e:
         raise ValueError(f"cannot read {str(path)!r}: {e.strerror or e}") from e
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{str(path)!r} is not valid JSON: {e}") from e
+    if len(data) > max_bytes:
+        raise ValueError(f"{str(path)!r} is larger than {max_bytes} bytes, the most read")
+    return parse_json(data, repr(str(path)))
 
 
 def save_checkpoint(path: str | os.PathLike, tree: Any) -> Path:
@@ -137,7 +170,8 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
     (e.g. ``trainer.init(any_key)``), as jax arrays.
 
     Raises:
-      ValueError: an unreadable file or a checkpoint that does not match the template.
+      ValueError: an unreadable, truncated or corrupt file, or a checkpoint that does not
+        match the template (structure, or a leaf's shape or dtype).
     """
     import jax
     import jax.numpy as jnp
@@ -152,4 +186,22 @@ def load_checkpoint(path: str | os.PathLike, template: Any) -> Any:
         restored = serialization.from_bytes(template, data)
     except Exception as e:  # noqa: BLE001 - msgpack/structure errors vary
         raise ValueError(f"checkpoint {str(path)!r} does not match this run: {e}") from e
+    check_leaves(Path(path), restored, template)
     return jax.tree.map(jnp.asarray, restored)
+
+
+def check_leaves(path: str | os.PathLike, tree: Any, template: Any) -> None:
+    """Raise ``ValueError`` naming the first leaf of ``tree`` whose shape or kind of dtype
+    (float, int, bool...: a Python int in the template is int64, its saved value int32)
+    differs from ``template``'s (a checkpoint of another network or env restores without
+    complaint)."""
+    import jax
+    import numpy as np
+
+    leaves = jax.tree_util.tree_leaves_with_path(template)
+    for (where, want), got in zip(leaves, jax.tree.leaves(tree), strict=True):
+        got, want = np.asarray(got), np.asarray(want)
+        if got.shape != want.shape or got.dtype.kind != want.dtype.kind:
+            raise ValueError(f"checkpoint {str(path)!r} does not match this run at "
+                             f"{jax.tree_util.keystr(where)}: {got.dtype}{list(got.shape)}, "
+                             f"expected {want.dtype}{list(want.shape)}")

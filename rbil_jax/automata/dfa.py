@@ -26,6 +26,10 @@ from flax import struct
 Step = Iterable[str] | int
 Trace = Sequence[Step]
 
+#: the most fluents a DFA (and a trace set, a formula) may have: its table has ``2**k``
+#: columns, so 16 fluents already give a 256 KiB ``int32`` row per state
+MAX_FLUENTS = 16
+
 
 # --------------------------------------------------------------------------------------------
 # symbols
@@ -108,9 +112,12 @@ class DFA:
 
         Raises:
           ValueError: wrong shapes or dtypes, a target or the initial state out of range,
-            duplicate or empty fluent names.
+            duplicate or empty fluent names, more than :data:`MAX_FLUENTS` fluents.
         """
         fluents = tuple(fluents)
+        if len(fluents) > MAX_FLUENTS:
+            raise ValueError(f"{len(fluents)} fluents: at most {MAX_FLUENTS} are supported "
+                             "(the table has 2**k columns)")
         if any(not isinstance(f, str) or not f for f in fluents):
             raise ValueError(f"fluent names must be non-empty strings, got {fluents}")
         if len(set(fluents)) != len(fluents):
@@ -277,6 +284,9 @@ class DFA:
         init = d["initial"]
         if not isinstance(init, int) or isinstance(init, bool):
             raise ValueError("DFA JSON 'initial' must be an integer")
+        big = [x for r in tr for x in r if not -(2 ** 31) <= x < 2 ** 31]
+        if big or not -(2 ** 31) <= init < 2 ** 31:
+            raise ValueError(f"DFA JSON state {(big or [init])[0]} out of range")
         return cls.create(np.array(tr, dtype=np.int64), np.array(acc, dtype=bool), init, fluents)
 
     @classmethod
@@ -284,20 +294,25 @@ class DFA:
         """Parse a DFA from JSON text or from a file path; validated.
 
         Raises:
-          ValueError: unreadable JSON, missing keys, bad shapes/dtypes/targets, duplicate fluents.
+          ValueError: an unreadable, oversized, binary or non-strict JSON file
+            (:func:`rbil_jax.io.read_json`), missing keys, bad shapes/dtypes/targets, duplicate
+            or too many fluents.
         """
-        text = text_or_path
-        if not text_or_path.lstrip().startswith("{"):
+        from rbil_jax.io import parse_json, read_json
+
+        if not isinstance(text_or_path, str):
+            raise ValueError(f"a DFA's JSON text or path must be a string, got "
+                             f"{type(text_or_path).__name__}")
+        if text_or_path.lstrip().startswith("{"):
             try:
-                with open(text_or_path) as fh:
-                    text = fh.read()
-            except OSError as e:
-                raise ValueError(f"cannot read DFA file {text_or_path!r}: {e}") from e
+                d = parse_json(text_or_path, "the text")
+            except ValueError as e:
+                raise ValueError(f"invalid DFA JSON: {e}") from None
+            return cls.from_dict(d)
         try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"invalid DFA JSON: {e}") from e
-        return cls.from_dict(d)
+            return cls.from_dict(read_json(text_or_path))
+        except ValueError as e:
+            raise ValueError(f"DFA file {text_or_path!r}: {e}") from None
 
     def to_dot(self, name: str = "dfa") -> str:
         """Graphviz DOT text; edge labels are minimised fluent formulas (``red & !blue``).

@@ -59,12 +59,13 @@ reachable DFA is then minimised.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, minimize
+from rbil_jax.automata.dfa import DFA, MAX_FLUENTS, minimize
 
 __all__ = [
     "compile_ldlf",
@@ -75,6 +76,16 @@ __all__ = [
 ]
 
 Ast = tuple  # formula / regex syntax trees are nested tuples, see parse_ltlf / parse_ldlf
+
+#: the longest formula text read (characters)
+MAX_FORMULA_LENGTH = 20_000
+#: the deepest nesting read: parentheses, prefix operators (``!``, ``X``, ``F``, ``<ρ>``...),
+#: right-nested ``U`` / ``R`` and regex groups each count one level
+MAX_NESTING = 50
+#: the most states the subset construction may reach, and the most table cells
+#: (states x ``2**k`` symbols) it may hold, before a formula is refused as too large
+MAX_COMPILE_STATES = 20_000
+MAX_COMPILE_CELLS = 1 << 22
 
 # --------------------------------------------------------------------------------------------
 # tokenizer
@@ -159,6 +170,28 @@ class _Parser:
         self.i = 0
         self.fluents = tuple(fluents)
         self.memo: dict[int, Any] = {}
+        self.depth = 0
+
+    @contextlib.contextmanager
+    def level(self):
+        """The body one nesting level deeper (the generator's frame is not on the stack while
+        the body runs, so this costs no recursion depth).
+
+        Raises:
+          ValueError: deeper than :data:`MAX_NESTING`.
+        """
+        if self.depth >= MAX_NESTING:
+            raise self.too_deep()
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+
+    def too_deep(self) -> ValueError:
+        return _Fatal(f"{self.logic}: the formula nests deeper than {MAX_NESTING} levels "
+                      f"(parentheses, prefix operators, U / R chains, stars) at position "
+                      f"{self.peek()[2]}")
 
     # ---------------------------------------------------------------- helpers
     def peek(self) -> tuple[str, str, int]:
@@ -221,21 +254,24 @@ class _Parser:
         left = self.release()
         if self.at("U"):
             self.i += 1
-            return ("U", left, self.until())
+            with self.level():
+                return ("U", left, self.until())
         return left
 
     def release(self) -> Ast:
         left = self.unary_ltlf()
         if self.at("R"):
             self.i += 1
-            return ("R", left, self.release())
+            with self.level():
+                return ("R", left, self.release())
         return left
 
     def unary_ltlf(self) -> Ast:
         kind, text, _ = self.peek()
         if kind == "op" and text in _UNARY_LTL:
             self.i += 1
-            return (_UNARY_LTL[text], self.unary_ltlf())
+            with self.level():
+                return (_UNARY_LTL[text], self.unary_ltlf())
         return self.primary()
 
     def primary(self) -> Ast:
@@ -243,7 +279,8 @@ class _Parser:
         kind, text, _ = tok
         if kind == "op" and text == "(":
             self.i += 1
-            ast = self.formula()
+            with self.level():
+                ast = self.formula()
             self.expect(")")
             return ast
         if kind == "kw":
@@ -256,20 +293,20 @@ class _Parser:
 
     # ---------------------------------------------------------------- LDLf
     def unary_ldlf(self) -> Ast:
+        if not self.at("!", "~", "<", "["):
+            return self.primary()
+        with self.level():
+            return self._modal()
+
+    def _modal(self) -> Ast:
         if self.at("!", "~"):
             self.i += 1
             return ("not", self.unary_ldlf())
-        if self.at("<"):
-            self.i += 1
-            rx = self.regex()
-            self.expect(">")
-            return ("dia", rx, self.unary_ldlf())
-        if self.at("["):
-            self.i += 1
-            rx = self.regex()
-            self.expect("]")
-            return ("box", rx, self.unary_ldlf())
-        return self.primary()
+        close, tag = (">", "dia") if self.at("<") else ("]", "box")
+        self.i += 1
+        rx = self.regex()
+        self.expect(close)
+        return (tag, rx, self.unary_ldlf())
 
     def regex(self) -> Ast:
         return self.binary_chain(self.sequence, ("+",), "alt")
@@ -279,7 +316,11 @@ class _Parser:
 
     def starred(self) -> Ast:
         rx = self.regex_unit()
+        stars = 0
         while self.at("*"):
+            stars += 1
+            if self.depth + stars > MAX_NESTING:  # each star nests the syntax tree
+                raise self.too_deep()
             self.i += 1
             rx = ("star", rx)
         return rx
@@ -300,6 +341,10 @@ class _Parser:
         return res
 
     def regex_unit(self) -> Ast:
+        with self.level():
+            return self._regex_unit()
+
+    def _regex_unit(self) -> Ast:
         start = self.i
         if self.at("?"):  # flloat's prefix test ?φ
             self.i += 1
@@ -356,14 +401,36 @@ def _further(a: ValueError, b: ValueError) -> ValueError:
 
 
 def _check_fluents(fluents: Sequence[str]) -> tuple[str, ...]:
-    if isinstance(fluents, str):
-        raise ValueError(f"fluents must be a sequence of names, got the string {fluents!r}")
+    """``fluents`` as a tuple of at most :data:`~rbil_jax.automata.dfa.MAX_FLUENTS` distinct
+    non-empty names.
+
+    Raises:
+      ValueError: a string or a non-sequence, a bad or repeated name, too many names.
+    """
+    if isinstance(fluents, str | bytes) or not isinstance(fluents, Sequence | set | frozenset):
+        raise ValueError(f"fluents must be a sequence of names, got {type(fluents).__name__} "
+                         f"{str(fluents)[:80]!r}")
+    if len(fluents) > MAX_FLUENTS:
+        raise ValueError(f"{len(fluents)} fluents: a DFA's table has 2**k columns, at most "
+                         f"{MAX_FLUENTS} fluents are supported")
     fl = tuple(fluents)
     if any(not isinstance(f, str) or not f for f in fl):
         raise ValueError(f"fluent names must be non-empty strings, got {fl}")
     if len(set(fl)) != len(fl):
         raise ValueError(f"duplicate fluent names in {fl}")
     return fl
+
+
+def _parse(formula: Any, fluents: Sequence[str], logic: str) -> Ast:
+    if not isinstance(formula, str):
+        raise ValueError(f"formula must be a string, got {type(formula).__name__}")
+    if len(formula) > MAX_FORMULA_LENGTH:
+        raise ValueError(f"{logic} formula of {len(formula)} characters: at most "
+                         f"{MAX_FORMULA_LENGTH} are read")
+    try:
+        return _Parser(formula, _check_fluents(fluents), logic).parse()
+    except RecursionError:  # a guard only: MAX_NESTING stops deep formulas before
+        raise ValueError(f"{logic} formula nests too deeply for this stack") from None
 
 
 def parse_ltlf(formula: str, fluents: Sequence[str]) -> Ast:
@@ -374,12 +441,12 @@ def parse_ltlf(formula: str, fluents: Sequence[str]) -> Ast:
     ``("and"|"or"|"imp"|"iff", (f1, f2, ...))`` (n-ary, in source order).
 
     Raises:
-      ValueError: syntax error or unknown atom; the message has the character offset and the
-        offending token.
+      ValueError: syntax error or unknown atom (the message has the character offset and the
+        offending token), a formula longer than :data:`MAX_FORMULA_LENGTH` characters or
+        nesting deeper than :data:`MAX_NESTING` levels, bad ``fluents`` (more than
+        :data:`~rbil_jax.automata.dfa.MAX_FLUENTS`, a non-sequence).
     """
-    if not isinstance(formula, str):
-        raise ValueError(f"formula must be a string, got {type(formula).__name__}")
-    return _Parser(formula, _check_fluents(fluents), "LTLf").parse()
+    return _parse(formula, fluents, "LTLf")
 
 
 def parse_ldlf(formula: str, fluents: Sequence[str]) -> Ast:
@@ -392,11 +459,10 @@ def parse_ldlf(formula: str, fluents: Sequence[str]) -> Ast:
     ``("star", r)``.
 
     Raises:
-      ValueError: syntax error or unknown atom (message has the position and token).
+      ValueError: syntax error or unknown atom (message has the position and token), or a
+        formula or ``fluents`` beyond the limits of :func:`parse_ltlf`.
     """
-    if not isinstance(formula, str):
-        raise ValueError(f"formula must be a string, got {type(formula).__name__}")
-    return _Parser(formula, _check_fluents(fluents), "LDLf").parse()
+    return _parse(formula, fluents, "LDLf")
 
 
 # --------------------------------------------------------------------------------------------
@@ -836,6 +902,7 @@ class _Compiler:
                     j = index[v] = len(states)
                     states.append(v)
                 ids.append(j)
+            _check_size(len(states), self.n_sym)
             if labels is None:
                 rows.append(np.full(self.n_sym, ids[0], dtype=np.int64))
             else:
@@ -845,9 +912,19 @@ class _Compiler:
         return minimize(raw)
 
 
+def _check_size(n_states: int, n_symbols: int) -> None:
+    if n_states > MAX_COMPILE_STATES or n_states * n_symbols > MAX_COMPILE_CELLS:
+        raise ValueError(f"the formula's automaton grows past {n_states} states over "
+                         f"{n_symbols} symbols (limits: {MAX_COMPILE_STATES} states, "
+                         f"{MAX_COMPILE_CELLS} table cells); simplify the formula")
+
+
 def _compile(ast: Ast, fluents: tuple[str, ...]) -> DFA:
     c = _Compiler(fluents)
-    return c.build(c.nnf(ast, False))
+    try:
+        return c.build(c.nnf(ast, False))
+    except RecursionError:  # a guard only: MAX_NESTING bounds the syntax tree's depth
+        raise ValueError("the formula nests too deeply for this stack") from None
 
 
 def compile_ltlf(formula: str, fluents: Sequence[str]) -> DFA:
@@ -863,8 +940,9 @@ def compile_ltlf(formula: str, fluents: Sequence[str]) -> DFA:
       (the empty trace by the convention in the module docstring).
 
     Raises:
-      ValueError: syntax error or unknown atom (with the character offset and token), or bad
-        ``fluents``.
+      ValueError: syntax error or unknown atom (with the character offset and token), bad
+        ``fluents``, a formula beyond the limits of :func:`parse_ltlf`, or one whose automaton
+        grows past :data:`MAX_COMPILE_STATES` states or :data:`MAX_COMPILE_CELLS` cells.
     """
     fl = _check_fluents(fluents)
     return _compile(parse_ltlf(formula, fl), fl)
@@ -881,8 +959,9 @@ def compile_ldlf(formula: str, fluents: Sequence[str]) -> DFA:
       The minimal complete :class:`DFA` (``int32[Q, 2**k]`` table, canonical state order).
 
     Raises:
-      ValueError: syntax error or unknown atom (with the character offset and token), or bad
-        ``fluents``.
+      ValueError: syntax error or unknown atom (with the character offset and token), bad
+        ``fluents``, a formula beyond the limits of :func:`parse_ltlf`, or one whose automaton
+        grows past :data:`MAX_COMPILE_STATES` states or :data:`MAX_COMPILE_CELLS` cells.
     """
     fl = _check_fluents(fluents)
     return _compile(parse_ldlf(formula, fl), fl)

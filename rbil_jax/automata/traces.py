@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, accepts_symbols, encode_trace, valuation
+from rbil_jax.automata.dfa import DFA, MAX_FLUENTS, accepts_symbols, encode_trace, valuation
 
 Word = tuple[int, ...]
 
@@ -76,9 +76,11 @@ class TraceSet:
       conflicts: ``"refuse" | "keep"``.
 
     Raises:
-      ValueError: an unknown fluent or out-of-range symbol, a malformed trace, a bad
-        ``conflicts``, or (with ``conflicts="refuse"``) a trace that is labelled both positive
-        and negative (named as fluent sets).
+      ValueError: ``fluents`` not a sequence of at most
+        :data:`~rbil_jax.automata.dfa.MAX_FLUENTS` distinct names, an unknown fluent or
+        out-of-range symbol, a malformed trace, a bad ``conflicts``, or (with
+        ``conflicts="refuse"``) a trace that is labelled both positive and negative (named as
+        fluent sets).
     """
 
     def __init__(
@@ -91,7 +93,13 @@ class TraceSet:
     ) -> None:
         if not isinstance(conflicts, str) or conflicts not in CONFLICTS:
             raise ValueError(f"unknown conflicts {conflicts!r}; valid: {list(CONFLICTS)}")
+        if isinstance(fluents, str | bytes) or not isinstance(fluents, Sequence):
+            raise ValueError(f"fluents must be a sequence of names, got "
+                             f"{type(fluents).__name__} {str(fluents)[:80]!r}")
         fluents = tuple(fluents)
+        if len(fluents) > MAX_FLUENTS:
+            raise ValueError(f"{len(fluents)} fluents: at most {MAX_FLUENTS} are supported "
+                             "(a DFA's table has 2**k columns)")
         if any(not isinstance(f, str) or not f for f in fluents):
             raise ValueError(f"fluent names must be non-empty strings, got {fluents}")
         if len(set(fluents)) != len(fluents):

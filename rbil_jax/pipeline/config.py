@@ -6,7 +6,11 @@ import dataclasses
 import functools
 import hashlib
 import json
+import math
+import numbers
 from typing import Any
+
+import numpy as np
 
 from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE
 from rbil_jax.bolt import SHAPING_MODES
@@ -27,6 +31,8 @@ TERMINATIONS = ("accept", "accept_or_fail")
 #: quick budgets (tests, notebooks, smoke runs): the whole pipeline in well under a minute
 QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64)
 QUICK_PPO = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32, num_minibatches=4)
+#: the most episodes (``n_episodes``, ``eval_episodes``, ``heldout_episodes``) a run may ask for
+MAX_EPISODES = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,9 +91,10 @@ class ImitationConfig:
     record.
 
     Raises:
-      ValueError: an unknown game, task or choice (the valid ones named), a formula that does
-        not parse or is over fluents the game lacks, a count below 1, a share outside
-        ``[0, 1]``.
+      ValueError: a value of the wrong type (an ``int`` field given a float or a bool, NaN or
+        infinity for a number), an unknown game, task or choice (the valid ones named), a
+        formula that does not parse or is over fluents the game lacks, a count outside
+        ``[1, MAX_EPISODES]``, a share outside ``[0, 1]``.
     """
 
     game: str = "sapientino"
@@ -122,6 +129,7 @@ class ImitationConfig:
     learner: str = "grid"
 
     def __post_init__(self):
+        _check_types(self)
         game = get_game(self.game)
         for name, value in LEARNING_DEFAULTS.items():  # None: the game's default
             if getattr(self, name) is None:
@@ -145,8 +153,9 @@ class ImitationConfig:
         if self.learner == "continuous" and self.game != "sapientino":
             raise ValueError(f"learner 'continuous' exists for sapientino only, not {self.game!r}")
         for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+            if not 1 <= int(getattr(self, name)) <= MAX_EPISODES:
+                raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
+                                 f"{getattr(self, name)}")
         if (self.label_noise or self.fluent_noise) and self.algorithm not in NOISY:
             raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
                              f"noise-tolerant algorithm ({', '.join(NOISY)}), not "
@@ -189,12 +198,51 @@ class ImitationConfig:
 
         return Budget(target=self.target_success, patience=self.patience)
 
+    @classmethod
+    def from_dict(cls, d: Any) -> ImitationConfig:
+        """The config of a dict of its fields (e.g. ``config.json``'s ``"config"``).
+
+        Raises:
+          ValueError: not a dict, an unknown field (the valid ones named), or a bad value.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"a config must be a dict of fields, got {type(d).__name__}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(str(k) for k in d if k not in names)
+        if unknown:
+            raise ValueError(f"unknown config field(s) {unknown}; valid: {names}")
+        return cls(**d)
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     def digest(self) -> str:
         """A short hash of the config (resume refuses a run directory of another config)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+_KINDS = {  # a field's annotation -> (check, what it must be)
+    "str": (lambda v: isinstance(v, str), "a string"),
+    "str | None": (lambda v: v is None or isinstance(v, str), "a string or None"),
+    "int": (lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool)
+            and -(2 ** 63) <= v < 2 ** 63, "an integer (64-bit)"),
+    "float": (lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool)
+              and math.isfinite(v), "a finite number"),
+    "bool": (lambda v: isinstance(v, bool | np.bool_), "a boolean"),
+    "dict": (lambda v: isinstance(v, dict) and all(isinstance(k, str) for k in v),
+             "a dict with string keys"),
+}
+
+
+def _check_types(cfg: ImitationConfig) -> None:
+    """Raise ``ValueError`` naming the first field of ``cfg`` whose value has the wrong type
+    (NaN and infinity are no number here)."""
+    for f in dataclasses.fields(cfg):
+        check, what = _KINDS[f.type]
+        value = getattr(cfg, f.name)
+        if not check(value):
+            raise ValueError(f"ImitationConfig.{f.name} must be {what}, got "
+                             f"{type(value).__name__} {str(value)[:80]!r}")
 
 
 def ppo_config(env_name: str, overrides: dict, quick: bool) -> PPOConfig:

@@ -96,7 +96,10 @@ def check_resume(out: Path, cfg: ImitationConfig, resume: bool) -> None:
     path = out / "config.json"
     if not path.exists():
         return
-    if resume and read_json(path).get("digest") != cfg.digest():
+    saved = read_json(path)
+    if not isinstance(saved, dict):
+        raise ValueError(f"{path} is not a run's config (a JSON object)")
+    if resume and saved.get("digest") != cfg.digest():
         raise ValueError(f"{out} holds a run of another configuration; resume it with the same "
                          "options or choose another --out")
     if not resume and (out / "report.json").exists():
@@ -110,7 +113,7 @@ def resolve_config(game: str | ImitationConfig, config: ImitationConfig | dict |
         return game
     if isinstance(config, ImitationConfig):
         return dataclasses.replace(config, game=game)
-    return ImitationConfig(game=game, **(config or {}))
+    return ImitationConfig.from_dict({**(config or {}), "game": game})
 
 
 def versions() -> dict[str, str]:

@@ -11,7 +11,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from rbil_jax.io import atomic_write_bytes
+from rbil_jax.io import atomic_write_bytes, check_leaves
 from rbil_jax.learners.ppo import check_finite
 
 
@@ -158,7 +158,8 @@ def load_run(path: Path, template: Any) -> tuple[Any, dict[str, np.ndarray]]:
     structure.
 
     Raises:
-      ValueError: an unreadable file or one that does not match ``template``.
+      ValueError: an unreadable, truncated or corrupt file, or one that does not match
+        ``template`` (structure, or a leaf's shape or dtype).
     """
     from flax import serialization
 
@@ -172,4 +173,9 @@ def load_run(path: Path, template: Any) -> tuple[Any, dict[str, np.ndarray]]:
         raise ValueError(f"checkpoint {str(path)!r} does not match this run: {e}") from e
     if jax.tree.structure(runner) != jax.tree.structure(template):
         raise ValueError(f"checkpoint {str(path)!r} does not match this run")
+    check_leaves(path, runner, template)
+    lengths = {v.shape[:1] for v in metrics.values()}
+    if len(lengths) > 1 or any(v.dtype == object for v in metrics.values()):
+        raise ValueError(f"checkpoint {str(path)!r}: its metrics are not one row per update")
     return jax.tree.map(jax.numpy.asarray, runner), metrics
+
