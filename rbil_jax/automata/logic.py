@@ -60,7 +60,7 @@ reachable DFA is then minimised.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -405,15 +405,15 @@ def _check_fluents(fluents: Sequence[str]) -> tuple[str, ...]:
     non-empty names.
 
     Raises:
-      ValueError: a string or a non-sequence, a bad or repeated name, too many names.
+      ValueError: a string or a non-iterable, a bad or repeated name, too many names.
     """
-    if isinstance(fluents, str | bytes) or not isinstance(fluents, Sequence | set | frozenset):
+    if isinstance(fluents, str | bytes) or not isinstance(fluents, Iterable):
         raise ValueError(f"fluents must be a sequence of names, got {type(fluents).__name__} "
                          f"{str(fluents)[:80]!r}")
-    if len(fluents) > MAX_FLUENTS:
-        raise ValueError(f"{len(fluents)} fluents: a DFA's table has 2**k columns, at most "
-                         f"{MAX_FLUENTS} fluents are supported")
     fl = tuple(fluents)
+    if len(fl) > MAX_FLUENTS:
+        raise ValueError(f"{len(fl)} fluents: a DFA's table has 2**k columns, at most "
+                         f"{MAX_FLUENTS} fluents are supported")
     if any(not isinstance(f, str) or not f for f in fl):
         raise ValueError(f"fluent names must be non-empty strings, got {fl}")
     if len(set(fl)) != len(fl):

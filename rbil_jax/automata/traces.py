@@ -76,7 +76,7 @@ class TraceSet:
       conflicts: ``"refuse" | "keep"``.
 
     Raises:
-      ValueError: ``fluents`` not a sequence of at most
+      ValueError: ``fluents`` not an iterable of at most
         :data:`~rbil_jax.automata.dfa.MAX_FLUENTS` distinct names, an unknown fluent or
         out-of-range symbol, a malformed trace, a bad ``conflicts``, or (with
         ``conflicts="refuse"``) a trace that is labelled both positive and negative (named as
@@ -93,7 +93,7 @@ class TraceSet:
     ) -> None:
         if not isinstance(conflicts, str) or conflicts not in CONFLICTS:
             raise ValueError(f"unknown conflicts {conflicts!r}; valid: {list(CONFLICTS)}")
-        if isinstance(fluents, str | bytes) or not isinstance(fluents, Sequence):
+        if isinstance(fluents, str | bytes) or not isinstance(fluents, Iterable):
             raise ValueError(f"fluents must be a sequence of names, got "
                              f"{type(fluents).__name__} {str(fluents)[:80]!r}")
         fluents = tuple(fluents)
