@@ -387,6 +387,7 @@ def experiment(n_kills: int, game: str = "sapientino", seed: int = 3, kill_seed:
     env = run_env()
     try:
         expected, spans, base_s = baseline(game, seed, tmp / "baseline", env, extra)
+        formats = checkpoint_formats(tmp / "baseline" / "checkpoints" / "expert.msgpack")
         rng, chains = random.Random(kill_seed), []
         for _ in range(3):  # kills a finished run missed are planned again (twice at most)
             missing = n_kills - sum(k["landed"] is not None for c in chains for k in c["kills"])
@@ -406,10 +407,66 @@ def experiment(n_kills: int, game: str = "sapientino", seed: int = 3, kill_seed:
         " ".join(shown), "kills_planned": n_kills, "kills": sum(tally.values()),
         "missed": landed.count(None), "tally": {s: tally.get(s, 0) for s in SEGMENTS},
         "segments_s": {s: round(v, 3) for s, v in spans.items()},
-        "baseline_s": round(base_s, 2), "chains": chains,
+        "baseline_s": round(base_s, 2), "checkpoint_formats": formats, "chains": chains,
         "problems": [p for c in chains for p in c["problems"]],
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+
+
+def checkpoint_formats(path: Path, repeats: int = 7) -> dict[str, Any]:
+    """Save and restore times (median ms, the two taking turns) and files per checkpoint of
+    the run's own checkpoint at ``path`` (the expert's runner state and metrics): as the
+    pipeline writes it (one msgpack file, :func:`rbil_jax.io.atomic_write_bytes`) and with
+    orbax-checkpoint's ``StandardCheckpointer`` (``None`` when orbax is not installed)."""
+    import statistics
+
+    from flax import serialization
+
+    from rbil_jax.io import atomic_write_bytes
+
+    state = serialization.msgpack_restore(path.read_bytes())
+    work = Path(tempfile.mkdtemp(prefix="rbil_ckpt_"))
+    try:
+        import orbax.checkpoint as ocp
+    except ImportError:
+        ocp = None
+
+    def msgpack_once(i: int) -> tuple[float, float, int]:
+        p = work / f"m{i}.msgpack"
+        t0 = time.perf_counter()
+        atomic_write_bytes(p, serialization.msgpack_serialize(state))
+        t1 = time.perf_counter()
+        serialization.msgpack_restore(p.read_bytes())
+        return t1 - t0, time.perf_counter() - t1, 1
+
+    def orbax_once(i: int) -> tuple[float, float, int]:
+        p, ck = work / f"o{i}", ocp.StandardCheckpointer()
+        t0 = time.perf_counter()
+        ck.save(p, state)
+        ck.wait_until_finished()
+        t1 = time.perf_counter()
+        ck.restore(p, state)
+        return t1 - t0, time.perf_counter() - t1, sum(q.is_file() for q in p.rglob("*"))
+
+    kinds = {"msgpack": msgpack_once, **({"orbax": orbax_once} if ocp else {})}
+    runs: dict[str, list] = {k: [] for k in kinds}
+    try:
+        for i in range(repeats + 1):  # the first of each is a warm-up
+            for k, once in kinds.items():
+                runs[k].append(once(i))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    out: dict[str, Any] = {"bytes": len(path.read_bytes()), "orbax": None}
+    for k, rs in runs.items():
+        rs = rs[1:]
+        out[k] = {"save_ms": round(statistics.median(r[0] for r in rs) * 1e3, 1),
+                  "restore_ms": round(statistics.median(r[1] for r in rs) * 1e3, 1),
+                  "files": rs[0][2]}
+    if ocp is not None:
+        import importlib.metadata as md
+
+        out["orbax"]["version"] = md.version("orbax-checkpoint")
+    return out
 
 
 def markdown(r: dict[str, Any]) -> str:
@@ -432,6 +489,17 @@ def markdown(r: dict[str, Any]) -> str:
         "",
         f"Uninterrupted run {r['baseline_s']} s; the whole harness {r['wall_s']} s.",
     ]
+    f = r.get("checkpoint_formats") or {}
+    if f.get("orbax"):
+        m, o = f["msgpack"], f["orbax"]
+        lines += ["", f"Checkpoint format (the run's expert checkpoint, {f['bytes']:,} bytes, "
+                  f"median of the two taking turns): one msgpack file written atomically, as "
+                  f"the pipeline does, saves in {m['save_ms']} ms and restores in "
+                  f"{m['restore_ms']} ms; orbax-checkpoint {o['version']}'s "
+                  f"StandardCheckpointer takes {o['save_ms']} ms and {o['restore_ms']} ms and "
+                  f"writes {o['files']} files. Orbax's strengths (sharded arrays, several "
+                  f"hosts, asynchronous saves) do not apply to a one-host runner state of this "
+                  f"size, so the pipeline keeps its one-file checkpoints."]
     return "\n".join(lines)
 
 

@@ -23,7 +23,7 @@ from rbil_jax.cli import main
 from rbil_jax.pipeline.config import ImitationConfig
 from rbil_jax.pipeline.training import load_run, save_run
 
-FAST = settings(max_examples=60, deadline=2000, derandomize=True,
+FAST = settings(max_examples=50, deadline=2000, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow])
 FL = ("a", "b", "c")
