@@ -94,7 +94,8 @@ class ImitationConfig:
       ValueError: a value of the wrong type (an ``int`` field given a float or a bool, NaN or
         infinity for a number), an unknown game, task or choice (the valid ones named), a
         formula that does not parse or is over fluents the game lacks, a count outside
-        ``[1, MAX_EPISODES]``, a share outside ``[0, 1]``.
+        ``[1, MAX_EPISODES]``, a share outside ``[0, 1]``, a bad ``expert_ppo`` /
+        ``learner_ppo`` override (:func:`ppo_config`).
     """
 
     game: str = "sapientino"
@@ -152,6 +153,9 @@ class ImitationConfig:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
         if self.learner == "continuous" and self.game != "sapientino":
             raise ValueError(f"learner 'continuous' exists for sapientino only, not {self.game!r}")
+        for role in ("expert", "learner"):  # a bad PPO override fails now, not at its stage
+            if role == "expert" or self.learner == "grid":
+                ppo_config(game.env_name(role), getattr(self, f"{role}_ppo"), self.quick)
         for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
             if not 1 <= int(getattr(self, name)) <= MAX_EPISODES:
                 raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
