@@ -64,6 +64,7 @@ BENCHMARKS = [
     "continuous",
     "third_party",
     "scaling",
+    "kill_resume",
 ]
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)
 

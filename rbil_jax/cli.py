@@ -4,7 +4,8 @@ Subcommands:
 
 - ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
   [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
-  --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
+  --no-prefixes] [--learner grid|continuous] [--episodes N] [--chunk-updates N] [--quick]
+  [--resume]
   [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
   the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that
   registers games first; progress bars on a terminal, plain lines otherwise, nothing with
@@ -117,6 +118,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["task"] = args.task
     if args.episodes:
         options["n_episodes"] = args.episodes
+    if args.chunk_updates is not None:
+        options["chunk_updates"] = args.chunk_updates
     try:
         cfg = ImitationConfig(game=args.game, **options)
         traces = TraceSet.load(args.traces) if args.traces else None
@@ -136,13 +139,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         loggers = make_loggers(args.log, out, config=cfg.to_dict())
     except ValueError as e:
         raise UsageError(str(e)) from e
+    except OSError as e:
+        raise _write_error(out, e) from e
     try:
         imitate(cfg, out_dir=out, resume=args.resume, progress=display_for(args.quiet),
                 traces=traces, learned_dfa=dfa, loggers=loggers)
     except OSError as e:  # a full disk, a folder that refuses writes: earlier files are intact
-        raise UsageError(f"cannot write the run to {out}: {e.strerror or e} "
-                         f"({e.filename or 'a file'}); the files written so far are intact, "
-                         "rerun with --resume once writes work") from e
+        raise _write_error(out, e) from e
     print(f"wrote {out}/report.json")
     return 0
 
@@ -187,6 +190,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(sw.markdown(result.data))
     print(f"wrote {out}/sweep.json")
     return 0
+
+
+def _write_error(out, e: OSError) -> UsageError:
+    """The error of a run whose folder ``out`` refused a write (every write is atomic, so the
+    files written before are whole)."""
+    again = "rerun with --resume" if (out / "config.json").exists() else "rerun"
+    return UsageError(f"cannot write the run to {out}: {e.strerror or e} "
+                      f"({e.filename or 'a file'}); the files written so far are intact, "
+                      f"{again} once writes work")
 
 
 def _import_modules(names: list[str] | None) -> None:
@@ -295,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
+    r.add_argument("--chunk-updates", dest="chunk_updates", type=int,
+                   help="PPO updates between training checkpoints (default "
+                   f"{defaults.chunk_updates}); a killed run resumes from the last one")
     r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
                    help="flip each collected trace's label with this probability (learn with "
                    "--algorithm maxsat or edsm_noisy)")
