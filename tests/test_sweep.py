@@ -74,7 +74,8 @@ def test_plan_cells_and_config_checks():
     assert all(c.config.quick and c.config.n_episodes == 50 for c in cells)
     assert cells[1].config.seed == 1 and cells[2].config.task == "get_gold"
     for config, words in (({"seed": 1}, "sweep's game, tasks and seeds"),
-                          ({"nope": 1}, "unknown config field"), ({"n_episodes": 0}, ">= 1"),
+                          ({"nope": 1}, "unknown config field"),
+                          ({"n_episodes": 0}, r"n_episodes must be in \[1, "),
                           ("quick", "must be a dict"), ({"algorithm": "nope"}, "valid")):
         with pytest.raises(ValueError, match=words):
             sw.plan_cells("minecraft", None, "0", config)
@@ -241,7 +242,7 @@ def rbil(argv: list[str]) -> int:
     (["minecraft", "--config", "{"], "not valid JSON"),
     (["minecraft", "--config", "[1]"], "JSON object"),
     (["minecraft", "--config", '{"seed": 3}'], "sweep's game"),
-    (["minecraft", "--config", '{"n_episodes": -1}'], ">= 1"),
+    (["minecraft", "--config", '{"n_episodes": -1}'], "n_episodes must be in [1, "),
     (["minecraft", "--bolt", "nope"], ""),  # argparse's own refusal
     (["minecraft", "--seeds", "0", "--coordinator", "localhost"], "together"),
     (["minecraft", "--coordinator", "localhost", "--num-processes", "1", "--process-id", "0"],
