@@ -338,6 +338,31 @@ def bolt_terminates(tables: BoltTables, accepted: jax.Array, failed: jax.Array) 
     return jnp.logical_or(accepted, failed)
 
 
+def dfa_size(tables: BoltTables) -> int:
+    """The number of joint DFA states ``prod_g Q_g`` (the range of :func:`dfa_index`)."""
+    return int(np.prod(tables.n_states))
+
+
+def dfa_index(tables: BoltTables, q: jax.Array) -> jax.Array:
+    """``int32[...]``: the joint index of goal states ``q`` ``int32[..., G]``, mixed radix
+    with goal 0 the least significant digit: ``q_0 + Q_0 * (q_1 + Q_1 * ...)``."""
+    index = jnp.zeros(q.shape[:-1], jnp.int32)
+    for g in reversed(range(tables.n_goals)):
+        index = index * tables.n_states[g] + q[..., g].astype(jnp.int32)
+    return index
+
+
+def dfa_states(tables: BoltTables, index: jax.Array) -> jax.Array:
+    """``int32[..., G]``: the goal states of joint index ``index`` ``int32[...]`` (the inverse
+    of :func:`dfa_index`)."""
+    index = jnp.asarray(index, jnp.int32)
+    out = []
+    for n in tables.n_states:
+        out.append(index % n)
+        index = index // n
+    return jnp.stack(out, axis=-1)
+
+
 def dfa_one_hot(tables: BoltTables, q: jax.Array) -> jax.Array:
     """``float32[sum Q_g]``: one-hot of each goal's DFA state, concatenated."""
     return jnp.concatenate(
@@ -452,6 +477,32 @@ class BoltWrapper:
     def dfa_one_hot_size(self) -> int:
         """Length of the trailing DFA-state one-hot block of the observation (``sum_g Q_g``)."""
         return int(sum(self.tables.n_states))
+
+    @property
+    def dfa_size(self) -> int:
+        """Joint DFA states ``prod_g Q_g`` (:func:`dfa_index`)."""
+        return dfa_size(self.tables)
+
+    @property
+    def tabular_size(self) -> int:
+        """The tabular protocol (:mod:`rbil_jax.envs.base`): the wrapped env's
+        ``tabular_size`` times :attr:`dfa_size`."""
+        return int(self.env.tabular_size) * self.dfa_size
+
+    def tabular_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]`` of bolted observations ``[..., D]``: ``s * dfa_size + q``, ``s`` the
+        wrapped env's ``tabular_index`` of the observation's env part and ``q`` the
+        :func:`dfa_index` of its DFA one-hot block."""
+        from rbil_jax.envs.base import one_hot_index
+
+        d = obs.shape[-1] - self.dfa_one_hot_size
+        s = jnp.asarray(self.env.tabular_index(obs[..., :d]), jnp.int32)
+        return s * self.dfa_size + one_hot_index(obs, self.tables.n_states, offset=d)
+
+    def with_env(self, env: Any) -> BoltWrapper:
+        """This bolt, with the same sensors, over ``env``, an env whose states are the
+        wrapped env's (e.g. a wrapper that adds to ``info``)."""
+        return BoltWrapper(env, self.bolt, self._fluents_fn, self.fluent_names)
 
     def action_space(self, params: Any = None) -> Any:
         return self.env.action_space(self._params(params))

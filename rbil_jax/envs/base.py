@@ -12,6 +12,12 @@ An environment is a stateless object whose methods are pure functions of
 - ``step_env`` / ``reset_env``: the same without auto-reset (as gymnax).
 - ``fluent_names: tuple[str, ...]`` and ``fluents(state) -> bool[k]``: the bolt's sensors, the
   events produced by the transition that led to ``state``.
+- the tabular protocol (optional; the tabular learners of :mod:`rbil_jax.learners` need it):
+  ``tabular_size: int`` and ``tabular_index(obs [..., D]) -> int32[...]`` in
+  ``[0, tabular_size)``, a discrete index of the observation's features. It reads the
+  observation, not the state, so it works through any wrapper that keeps the observation (a
+  bolt appends its DFA state: :meth:`rbil_jax.bolt.BoltWrapper.tabular_index`).
+  :func:`one_hot_index` builds it from one-hot blocks.
 
 Subclasses implement ``reset_env``, ``step_env`` (returning ``obs, state, reward, terminated,
 info``), ``fluents``, ``action_space``, ``observation_space``, ``render`` and
@@ -73,6 +79,33 @@ class Box:
 
     def __repr__(self) -> str:
         return f"Box(low={self.low}, high={self.high}, shape={self.shape}, dtype={self.dtype})"
+
+
+# --------------------------------------------------------------------------------------------
+# the tabular protocol
+# --------------------------------------------------------------------------------------------
+
+
+def one_hot_index(obs: jax.Array, sizes: tuple[int, ...], offset: int = 0) -> jax.Array:
+    """``int32[...]``: the mixed-radix index of consecutive one-hot blocks of ``obs``.
+
+    Args:
+      obs: ``float32[..., D]`` (or bool) observations; block ``i`` of length ``sizes[i]``
+        starts after ``offset + sum(sizes[:i])`` values.
+      sizes: the blocks' lengths; block 0 is the least significant digit:
+        ``b0 + sizes[0] * (b1 + sizes[1] * (b2 + ...))`` with ``bi`` the block's argmax.
+      offset: values of ``obs`` before the first block.
+
+    Returns:
+      ``int32[...]`` in ``[0, prod(sizes))``.
+    """
+    obs = jnp.asarray(obs)
+    index = jnp.zeros(obs.shape[:-1], jnp.int32)
+    starts = np.concatenate([[0], np.cumsum(sizes)]) + offset
+    for i in reversed(range(len(sizes))):
+        block = obs[..., int(starts[i]): int(starts[i + 1])]
+        index = index * int(sizes[i]) + jnp.argmax(block, axis=-1).astype(jnp.int32)
+    return index
 
 
 # --------------------------------------------------------------------------------------------

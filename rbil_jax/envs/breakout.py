@@ -80,6 +80,7 @@ from rbil_jax.envs.base import (
     Discrete,
     Environment,
     Task,
+    one_hot_index,
     register,
     structural_factory,
 )
@@ -391,6 +392,15 @@ class BreakoutBullets(_Breakout):
     def observation_space(self, params: Any = None) -> Box:
         return Box(0.0, 1.0, (self.width - self.paddle_width + 1,), jnp.float32)
 
+    @property
+    def tabular_size(self) -> int:
+        """Discrete states of :meth:`tabular_index`: the paddle positions."""
+        return self.width - self.paddle_width + 1
+
+    def tabular_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]`` of observations ``[..., D]``: the paddle position."""
+        return one_hot_index(obs, (self.tabular_size,))
+
     def get_obs(self, state: BulletState) -> jax.Array:
         """``float32[W - paddle_width + 1]``: one-hot paddle position."""
         n = self.width - self.paddle_width + 1
@@ -480,6 +490,20 @@ class BreakoutBall(_Breakout):
     def observation_space(self, params: Any = None) -> Box:
         n = (self.width - self.paddle_width + 1) + self.width + self.height + 5
         return Box(0.0, 1.0, (n + self.rows * self.cols,), jnp.float32)
+
+    def _feature_sizes(self) -> tuple[int, ...]:
+        return (self.width - self.paddle_width + 1, self.width, self.height, 3, 2)
+
+    @property
+    def tabular_size(self) -> int:
+        """Discrete states of :meth:`tabular_index`: paddle x ball x x ball y x dx x dy."""
+        return int(np.prod(self._feature_sizes()))
+
+    def tabular_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]`` of observations ``[..., D]``: the paper's features, paddle, ball
+        position and ball direction (``paddle + P * (x + W * (y + H * (dx + 1 + 3 *
+        (dy + 1) // 2)))``, ``P = W - paddle_width + 1``); the bricks are left out."""
+        return one_hot_index(obs, self._feature_sizes())
 
     def get_obs(self, state: BallState) -> jax.Array:
         """``float32[(W - paddle_width + 1) + W + H + 5 + rows * cols]`` in ``{0, 1}``: one-hot

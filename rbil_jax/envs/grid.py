@@ -17,8 +17,9 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from rbil_jax.envs.base import Box, Environment, structural_factory
+from rbil_jax.envs.base import Box, Environment, one_hot_index, structural_factory
 
 N_HEADINGS = 4
 
@@ -284,6 +285,21 @@ class GridEnv(Environment):
         params = self.default_params if params is None else params
         rows, cols = self.grid_shape(params)
         return one_hot_space(rows, cols, self.variant == self.HEADING_VARIANT)
+
+    def _feature_sizes(self) -> tuple[int, ...]:
+        rows, cols = self.grid_shape(self.default_params)
+        with_heading = self.variant == self.HEADING_VARIANT
+        return (cols, rows) + ((N_HEADINGS,) if with_heading else ())
+
+    @property
+    def tabular_size(self) -> int:
+        """Discrete states of :meth:`tabular_index`: ``cols * rows`` (``* 4`` with heading)."""
+        return int(np.prod(self._feature_sizes()))
+
+    def tabular_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]`` of observations ``[..., D]``: ``x + cols * (y + rows * heading)``
+        (no heading term without one), from the one-hot blocks of :meth:`get_obs`."""
+        return one_hot_index(obs, self._feature_sizes())
 
     def get_obs(self, state: Any, params: Any) -> jax.Array:
         """``float32[obs_dim]``: one-hot x, one-hot y (and one-hot heading for diff)."""
