@@ -58,6 +58,8 @@ BENCHMARKS = [
     "presets",
     "ball_ceiling",
     "ball_seeds",
+    "sample_efficiency",
+    "craft_crm",
     "pipeline",
     "continuous",
     "scaling",

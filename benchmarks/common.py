@@ -333,8 +333,31 @@ GOALS: list[tuple[str, str, str]] = [
     ("continuous_learner", "continuous",
      "continuous brax learner >= 0.9 success, true DFA (`rbil run sapientino --learner "
      "continuous`)"),
+    ("sample_efficiency_expert", "sample_efficiency",
+     "true bolt: some learner reaches >= 0.95 success (true DFA) on each game's expert env "
+     "within the original's budget (75k / 30k / 75k steps)"),
+    ("sample_efficiency_learner", "sample_efficiency",
+     "true bolt: some learner reaches >= 0.95 success (true DFA) on each game's learner env "
+     "within the original's budget (Sapientino 75k, Minecraft 100k, Breakout 75k steps)"),
+    ("craft_crm_steps", "craft_crm",
+     "craft maps: q_crm's median normalised reward reaches 0.99 in fewer env steps than "
+     "Toro Icarte's CRM (940k)"),
+    ("craft_crm_speed", "craft_crm",
+     "craft maps: q_crm >= 100x the env steps/s of Toro Icarte's tabular CRM (his code run "
+     "on the same machine)"),
 ]
 SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
+# sample efficiency (issue 22): success judged by the true DFA, within the original code's
+# budgets (its *_config.yaml nb_steps): game -> (expert, learner) env steps
+SAMPLE_SUCCESS = 0.95
+ORIGINAL_BUDGETS = {"sapientino": (75_000, 75_000), "minecraft": (30_000, 100_000),
+                    "breakout": (75_000, 75_000)}
+# craft maps: the median normalised reward to reach, Toro Icarte's CRM's first step there
+# (his results/summary/craft-crm.txt, used when the result does not carry his summary) and the
+# speed-up over his tabular CRM run on the same machine
+CRAFT_MEDIAN_TARGET = 0.99
+CRAFT_HIS_CRM_STEPS = 940_000
+CRAFT_SPEEDUP_MIN = 100.0
 GOAL_TEXT = {gid: text for gid, _, text in GOALS}
 PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
 # a PPO run's final return counts as "equal" to PureJaxRL's when at least this fraction of it
@@ -564,7 +587,54 @@ def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
                  p["success_sampled"] >= 0.9, value=p["success_sampled"])]
 
 
+def _goals_craft(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """From ``craft_crm``: our first median >= target against his CRM's; our steps/s over his
+    (median of the rounds his code ran here)."""
+    ours = (r.get("first_reaching") or {}).get(str(CRAFT_MEDIAN_TARGET))
+    his = ((r.get("his_first_reaching") or {}).get("crm") or {}).get(str(CRAFT_MEDIAN_TARGET),
+                                                                      CRAFT_HIS_CRM_STEPS)
+    runs = len(r.get("maps", [])) * int(r.get("seeds", 0))
+    fig = (f"median {CRAFT_MEDIAN_TARGET} at "
+           + ("never" if ours is None else f"{ours:,.0f}") + " steps vs his CRM's "
+           + ("never" if his is None else f"{his:,.0f}") + f" ({runs} runs)")
+    out = [goal("craft_crm_steps", fig, None if not runs else (
+        ours is not None and (his is None or ours < his)), value=ours)]
+    timing = (r.get("his") or {}).get("timing")
+    if not timing:
+        out.append(goal("craft_crm_speed", "not measured (his code not run)", None))
+        return out
+    his_sps = statistics.median(x["his_steps_per_s"] for x in timing["rounds"])
+    ratio = r["steps_per_s"] / his_sps
+    out.append(goal("craft_crm_speed", f"{ratio:,.0f}x: ours {r['steps_per_s']:,.0f} steps/s "
+                    f"over all runs vs his {his_sps:,.0f} steps/s (median of "
+                    f"{len(timing['rounds'])} rounds taking turns)",
+                    ratio >= CRAFT_SPEEDUP_MIN, value=ratio))
+    return out
+
+
+def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """From ``sample_efficiency``: per game and role, the learners whose median run (over
+    seeds) reached the success level within the original's budget."""
+    out = []
+    for gid, role in (("sample_efficiency_expert", "expert"),
+                      ("sample_efficiency_learner", "learner")):
+        rows = [e for e in r.get("envs", []) if e.get("role") == role]
+        if not rows:
+            out.append(goal(gid, "not measured yet", None))
+            continue
+        parts, ok = [], True
+        for e in rows:
+            hits = [a for a, x in e["learners"].items() if x.get("within_budget")]
+            ok = ok and bool(hits)
+            parts.append(f"{e['env']} ({e['budget'] // 1000}k): "
+                         + (", ".join(hits) if hits else "none"))
+        out.append(goal(gid, "; ".join(parts), ok))
+    return out
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
+    "craft_crm": _goals_craft,
+    "sample_efficiency": _goals_sample,
     "continuous": _goals_continuous,
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,

@@ -30,7 +30,9 @@ def corridor(goals, **opts):
 
 def host_cf(t, joint, symbol, r_env, env_term, limit):
     """Plain Python: the transition on ``symbol`` from joint DFA state ``joint`` (goal 0 the
-    least significant digit), the goal counted paid in an accepting state."""
+    least significant digit), the goal counted paid in an accepting state: ``(joint', reward,
+    terminated)``; the time limit ends the episode (for potential shaping) but is no
+    termination."""
     n_states = t["n_states"]
     qs, rest = [], joint
     for n in n_states:
@@ -58,7 +60,7 @@ def host_cf(t, joint, symbol, r_env, env_term, limit):
     joint2 = 0
     for g in reversed(range(len(qs))):
         joint2 = joint2 * n_states[g] + new[g]
-    return joint2, (np.float32(r_env) + goal) + np.float32(sum(f)), ends
+    return joint2, (np.float32(r_env) + goal) + np.float32(sum(f)), env_term or bolt_ends
 
 
 def host_tables(benv):
@@ -77,8 +79,8 @@ def host_update(cfg, t, q_table, transitions, n_dfa):
     den = np.zeros_like(q_table)
     for s, a, s2, sym, r_env, term, limit in transitions:
         for q in range(n_dfa):
-            q2, r, ends = host_cf(t, q, sym, r_env, term, limit)
-            boot = np.float32(0.0) if ends else q_table[s2 * n_dfa + q2].max()
+            q2, r, terminated = host_cf(t, q, sym, r_env, term, limit)
+            boot = np.float32(0.0) if terminated else q_table[s2 * n_dfa + q2].max()
             target = r + np.float32(cfg.gamma) * boot
             num[s * n_dfa + q, a] += target - q_table[s * n_dfa + q, a]
             den[s * n_dfa + q, a] += 1.0
@@ -114,8 +116,8 @@ def test_counterfactual_and_update_equal_a_host_loop_over_dfa_states(name):
         cf = one(benv.tables, jnp.int32(sym), jnp.float32(0.25), jnp.bool_(term),
                  jnp.bool_(limit))
         for q in range(n_dfa):
-            q2, r, ends = host_cf(t, q, sym, 0.25, term, limit)
-            assert (int(cf.next_q[q]), bool(cf.done[q])) == (q2, ends), (q, sym)
+            q2, r, terminated = host_cf(t, q, sym, 0.25, term, limit)
+            assert (int(cf.next_q[q]), bool(cf.done[q])) == (q2, terminated), (q, sym)
             np.testing.assert_allclose(float(cf.reward[q]), r, rtol=1e-6, atol=1e-7)
     # a batch of transitions, some on the same entries (merged by their mean)
     n = 12

@@ -240,7 +240,7 @@ def _load_builtin() -> None:
     # registry works while games are being added.
     import importlib
 
-    for mod in ("sapientino", "minecraft", "breakout"):
+    for mod in ("sapientino", "minecraft", "breakout", "craft"):
         try:
             importlib.import_module(f"rbil_jax.envs.{mod}")
         except ModuleNotFoundError as e:

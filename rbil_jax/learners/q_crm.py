@@ -10,9 +10,11 @@ fluents)`` is also a transition of every other DFA state ``q``. Each step update
 goal reward on entering acceptance, ``fail_reward`` on entering a sink; the goal counts as
 already paid in an accepting ``q``), its shaping (:func:`rbil_jax.bolt.bolt_shaping`), its next
 state ``delta(q, symbol)`` and its end: the env's termination, the bolt's ``terminate_on``
-(:func:`rbil_jax.bolt.bolt_terminates`) or the time limit. An ended transition's target is its
-reward (no bootstrap past termination or truncation, as Toro Icarte's code and PPO here);
-otherwise ``r + gamma max_a' Q[s', delta(q, symbol), a']``. The env's own reward and
+(:func:`rbil_jax.bolt.bolt_terminates`) or the time limit. A terminated transition's target is
+its reward; otherwise, also at the time limit, ``r + gamma max_a' Q[s', delta(q, symbol), a']``
+with ``s'`` the state before the reset (the time is not in the state, so a cut-off episode is
+not an end of the task: Toro Icarte's CRM bootstraps there too, his time limit being outside
+his reward machine). The env's own reward and
 termination come from :class:`rbil_jax.learners.tabular.EnvOutcome`, under the same bolt.
 
 Toro Icarte's code generates counterfactual experience only for DFA states reachable after the
@@ -120,7 +122,7 @@ METRIC_NAMES = ("episode_return", "episode_length", "episodes", "goal_success", 
 class Counterfactual(struct.PyTreeNode):
     """One transition replayed from every joint DFA state ``q`` (leading axis ``n_dfa``):
     ``next_q`` int32 (``delta(q, symbol)``, joint index), ``reward`` float32, ``done`` bool
-    (the episode would end: env termination, bolt termination or time limit)."""
+    (the episode would terminate: env or bolt termination; the time limit is not one)."""
 
     next_q: jax.Array
     reward: jax.Array
@@ -139,9 +141,9 @@ def counterfactual(tables: BoltTables, symbol: jax.Array, env_reward: jax.Array,
         state = BoltState(q=q, paid=tables.accepting[g, q])
         new, goal_r, accepted, failed = bolt_step(tables, state, symbol)
         terminated = jnp.logical_or(env_terminated, bolt_terminates(tables, accepted, failed))
-        ends = jnp.logical_or(terminated, time_limit)
+        ends = jnp.logical_or(terminated, time_limit)  # the bolt's episode end, for shaping
         reward = env_reward + goal_r + bolt_shaping(tables, q, new.q, ends)
-        return dfa_index(tables, new.q), reward.astype(jnp.float32), ends
+        return dfa_index(tables, new.q), reward.astype(jnp.float32), terminated
 
     next_q, reward, done = jax.vmap(one)(jnp.arange(dfa_size(tables), dtype=jnp.int32))
     return Counterfactual(next_q, reward, done)
@@ -151,19 +153,27 @@ def crm_update(config: QCRMConfig, lay: T.Layout, q_table: jax.Array, s: jax.Arr
                a: jax.Array, s_next: jax.Array, cf: Counterfactual) -> tuple[jax.Array, jax.Array]:
     """``(q_table, |delta| float32[N, n_dfa])`` after the counterfactual updates of ``N``
     transitions: env rows ``s``, ``s_next`` int32[N] (without the DFA part), actions ``a``
-    int32[N], ``cf`` a :class:`Counterfactual` per transition (``[N, n_dfa]``)."""
+    int32[N], ``cf`` a :class:`Counterfactual` per transition (``[N, n_dfa]``).
+
+    Transitions with the same ``(s, a)`` update the same entries (one per DFA state): each
+    entry moves by ``lr`` times the mean of their TD errors
+    (:func:`rbil_jax.learners.tabular.batch_mean`'s rule), found by comparing the ``N``
+    transitions pairwise, so the cost does not grow with the table."""
     nq = lay.n_dfa
     rows = s[:, None] * nq + jnp.arange(nq, dtype=jnp.int32)[None, :]
     next_rows = s_next[:, None] * nq + cf.next_q
     bootstrap = jnp.where(cf.done, 0.0, jnp.max(q_table[next_rows], axis=-1))
     target = cf.reward + config.gamma * bootstrap
     acts = jnp.broadcast_to(a[:, None], rows.shape)
-    delta = (target - q_table[rows, acts]).astype(jnp.float32)
-    flat = (rows * lay.n_actions + acts).reshape(-1)
-    return T.batch_mean(q_table, flat, delta.reshape(-1), config.lr), jnp.abs(delta)
+    old = q_table[rows, acts]
+    delta = (target - old).astype(jnp.float32)
+    same = ((s[:, None] == s[None, :]) & (a[:, None] == a[None, :])).astype(jnp.float32)
+    mean = (same @ delta) / same.sum(axis=1, keepdims=True)
+    return q_table.at[rows, acts].set(old + config.lr * mean), jnp.abs(delta)
 
 
-def _step(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: BoltTables):
+def _step(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: BoltTables,
+          info_keys: tuple[str, ...]):
     v_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     v_cf = jax.vmap(counterfactual, in_axes=(None, 0, 0, 0, 0))
 
@@ -183,13 +193,15 @@ def _step(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: Bolt
         q_table, abs_delta = crm_update(config, lay, runner.q_table, s // lay.n_dfa, a,
                                         s_next, cf)
         runner = runner.replace(q_table=q_table, env_state=env_state, obs=obs, counts=counts)
-        return runner, {**T.log_info(info), "eps": eps, "abs_delta": abs_delta}
+        return runner, {**T.log_info(info), "eps": eps, "abs_delta": abs_delta,
+                        **{f"step_{k}": info[k] for k in info_keys}}
 
     return step
 
 
-def _update(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: BoltTables):
-    step = _step(config, env, params, lay, tables)
+def _update(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: BoltTables,
+            info_keys: tuple[str, ...]):
+    step = _step(config, env, params, lay, tables, info_keys)
 
     def update(runner: RunnerState) -> tuple[RunnerState, dict[str, jax.Array]]:
         key, d, keys = T.update_draws(runner.key, config.num_steps, config.num_envs,
@@ -198,7 +210,8 @@ def _update(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: Bo
         metrics = {**T.episode_metrics(steps),
                    "env_steps": config.batch_size * (runner.update + 1),
                    "epsilon": steps["eps"].mean(), "td_error": steps["abs_delta"].mean(),
-                   "nonfinite": jnp.logical_not(jnp.all(jnp.isfinite(runner.q_table)))}
+                   "nonfinite": jnp.logical_not(jnp.all(jnp.isfinite(runner.q_table))),
+                   **{f"step_{k}": steps[f"step_{k}"] for k in info_keys}}
         return runner.replace(key=key, update=runner.update + 1), metrics
 
     return update
@@ -218,7 +231,8 @@ def _init(config: QCRMConfig, env: Any, params: Any, lay: T.Layout):
     return init
 
 
-def make_train(config: QCRMConfig, env: Any, params: Any = None) -> Trainer:
+def make_train(config: QCRMConfig, env: Any, params: Any = None,
+               info_keys: tuple[str, ...] = ()) -> Trainer:
     """Build the :class:`~rbil_jax.learners.ppo.Trainer` of ``config`` for ``env`` (env
     ``params``, default if None).
 
@@ -227,6 +241,9 @@ def make_train(config: QCRMConfig, env: Any, params: Any = None) -> Trainer:
       env: a :class:`~rbil_jax.bolt.BoltWrapper` (in a LogWrapper or not) of an env with the
         tabular protocol and a discrete action space. The trainer steps the same bolt over
         :class:`~rbil_jax.learners.tabular.EnvOutcome` of its env, in a LogWrapper.
+      info_keys: keys of the step's ``info`` (the LogWrapper's) to return every step, as
+        metrics ``step_<key>`` of shape ``[num_steps, num_envs]`` per update (per-episode
+        statistics, e.g. the craft benchmark's reward per step by task).
 
     Raises:
       ValueError: not a QCRMConfig, an env without a bolt, the tabular protocol or discrete
@@ -239,7 +256,7 @@ def make_train(config: QCRMConfig, env: Any, params: Any = None) -> Trainer:
     params = env.default_params if params is None else params
     lay = T.layout(env, params)
     init = _init(config, env, params, lay)
-    update = _update(config, env, params, lay, bolted.tables)
+    update = _update(config, env, params, lay, bolted.tables, tuple(info_keys))
     return Trainer(init=init, update=update, train=T.scan_train(init, update, config.num_updates),
                    network=None, policy=lambda runner: runner.q_table,
                    actor=lambda q, greedy=False: T.table_actor(env, q, greedy,
