@@ -11,7 +11,7 @@ Two runs, both judged by the TRUE rgb DFA on 1000 episodes from the fixed start:
 Figures: env steps, training wall time (compile included), success of the sampled policy (the
 goal's figure: env and start are deterministic, so the deterministic policy plays one episode
 1000 times) and of the deterministic one. The pipeline run also writes
-``benchmarks/results/continuous_learner.gif`` (one episode of its deterministic policy).
+``benchmarks/results/continuous_learner.gif`` (episodes of its sampled policy).
 
     python -m benchmarks.continuous            # seeds 0, 1 (+ no-heads ablation) + pipeline
     python -m benchmarks.continuous --quick    # seed 0 with the true bolt + pipeline
@@ -24,36 +24,38 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import md_table, quick_smoke_main, results_dir, word
+from benchmarks.common import CONTINUOUS_SUCCESS, md_table, quick_smoke_main, results_file, word
 
 NAME = "continuous"
-GOAL = 0.9  # issue 7: >= 0.9 success judged by the true DFA on 1000 episodes
 
 
 def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt",
              gif: str | None = None) -> dict:
-    from rbil_jax.continuous_train import evaluate_continuous, train_continuous
+    import jax
+
     from rbil_jax.envs.sapientino import TASKS
-    from rbil_jax.imitation import deterministic_episode
+    from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, train_continuous
+    from rbil_jax.pipeline.artifacts import episodes_gif
+    from rbil_jax.pipeline.rollout import episode_fluents, evaluate
 
     dfa = TASKS["rgb"].dfa()
     n = 64 if smoke else 1000
     res = train_continuous(dfa, "smoke" if smoke else "rgb", seed=seed, **(overrides or {}))
-    sampled = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1, deterministic=False)
-    det = evaluate_continuous(res, dfa, n_episodes=n, seed=seed + 1)
+    env = BraxAsEnv(res.eval_env)
+    key = jax.random.PRNGKey(seed + 1)
+    sampled = evaluate(env, env.default_params, brax_actor(res, False), key, n, dfa)
+    det = evaluate(env, env.default_params, brax_actor(res, True), key, n, dfa)
     if gif is not None:
-        from rbil_jax.continuous_train import record_episode, save_gif
-
-        path = results_dir(smoke) / gif
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_gif(res.eval_env, record_episode(res), str(path))
+        episodes_gif(env, env.default_params, brax_actor(res, True), key,
+                     results_file(gif, smoke), episodes=1)
     return {
         "run": label, "seed": seed, "overrides": overrides or {}, "env_steps": res.steps,
         "train_wall_s": res.wall_s,
         "episodes": n, "success_sampled": sampled["success_rate"],
         "success_deterministic": det["success_rate"],
-        "mean_steps_success": sampled["mean_steps_success"], "gif": gif,
-        "deterministic_episode": deterministic_episode(res),
+        "mean_steps_to_success": sampled["mean_steps_to_success"], "gif": gif,
+        "deterministic_episode": episode_fluents(env, env.default_params,
+                                                 brax_actor(res, True), key),
         "curve": [(s, m.get("eval/episode_bolt_accepted")) for s, m in res.history],
     }
 
@@ -61,15 +63,14 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
 def run_pipeline(smoke: bool) -> dict:
     import shutil
 
-    from rbil_jax.imitation import imitate
+    from rbil_jax.pipeline import imitate
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         rep = imitate("sapientino", {"learner": "continuous", "quick": smoke}, out_dir=tmp,
                       progress=print)
         wall = time.perf_counter() - t0
-        gif = results_dir(smoke) / "continuous_learner.gif"
-        gif.parent.mkdir(parents=True, exist_ok=True)
+        gif = results_file("continuous_learner.gif", smoke)
         shutil.copyfile(Path(tmp) / "learner.gif", gif)
     d = rep.data
     lr = d["learner"]
@@ -80,13 +81,13 @@ def run_pipeline(smoke: bool) -> dict:
         "dfa_algorithm": d["dfa"]["algorithm"], "dfa_oracle": d["dfa"]["oracle"],
         "trace_stop": d["config"]["trace_stop"],
         "dfa_equivalent_until_accept": d["dfa"]["equivalent_until_accept"],
-        "env_steps": lr["env_steps"], "train_wall_s": lr["train_wall_s"],
-        "episodes": lr["evaluation"]["n_episodes"], "success_sampled": lr["success_rate"],
+        "env_steps": lr["env_steps"], "train_wall_s": d["timings_s"]["learner"],
+        "episodes": lr["evaluation"]["episodes"], "success_sampled": lr["success_rate"],
         "success_deterministic": lr["success_rate_greedy"],
         "success_learned_dfa": lr["success_rate_learned_dfa"],
-        "mean_steps_success": lr["evaluation"]["mean_steps_success"], "gif": gif.name,
+        "mean_steps_to_success": lr["evaluation"]["mean_steps_to_success"], "gif": gif.name,
         "dfa_counterexample": d["dfa"]["counterexample"],
-        "deterministic_episode": lr["deterministic_episode"],
+        "deterministic_episode": lr["greedy_episode"],
         "dfa_counterexample_on_seen_symbols": d["dfa"]["counterexample_on_seen_symbols"],
     }
 
@@ -110,8 +111,8 @@ def run(quick: bool, smoke: bool = False) -> dict:
 def markdown(result: dict) -> str:
     rows = [[r["run"], r["seed"], f"{r['env_steps']:,}", f"{r['train_wall_s']:.0f}",
              f"{r['success_sampled']:.3f}", f"{r['success_deterministic']:.3f}",
-             "-" if r["mean_steps_success"] != r["mean_steps_success"]
-             else f"{r['mean_steps_success']:.1f}"]
+             "-" if r["mean_steps_to_success"] is None
+             else f"{r['mean_steps_to_success']:.1f}"]
             for r in result["rows"]]
     pipe, first = result["rows"][-1], result["rows"][0]
     return "\n".join([
@@ -134,7 +135,8 @@ def markdown(result: dict) -> str:
         f"{first.get('gif')}` (its fluents: {word(first.get('deterministic_episode'))}), "
         f"pipeline `benchmarks/results/{pipe['gif']}` (its fluents: "
         f"{word(pipe.get('deterministic_episode'))}). "
-        f"Goal (>= {GOAL}): **{'met' if pipe['success_sampled'] >= GOAL else 'not met'}**.",
+        f"Goal (>= {CONTINUOUS_SUCCESS:g}): "
+        f"**{'met' if pipe['success_sampled'] >= CONTINUOUS_SUCCESS else 'not met'}**.",
     ])
 
 

@@ -1,12 +1,11 @@
 """PPO presets with the TRUE task bolt, every variant of the three games, and the variant-B
-ablation of the two network options (``PPOConfig.dfa_heads``, ``PPOConfig.uniform_coef``).
+ablation of the two network options (``Network.dfa_heads``, ``PPOConfig.uniform_coef``).
 
-For each env of ``rbil_jax.ppo.PRESETS``: PPO with its preset and the pipeline's bolt (progress
-shaping, goal reward 30, terminate on acceptance) on the game's default task, then 1000
-evaluation episodes judged by the true DFA (the sampled policy, as trained: the goal's figure;
-and greedy). Figures: success, env steps,
-wall time (compile included). The ablation trains ``sapientino-diff`` and ``minecraft-diff``
-with each option off in turn.
+For each env of ``rbil_jax.learners.presets.PRESETS``: PPO with its preset and the pipeline's bolt
+(progress shaping, goal reward 30, terminate on acceptance) on the game's default task, then 1000
+evaluation episodes judged by the true DFA (the sampled policy, as trained: the goal's figure; and
+greedy). Figures: success, env steps, wall time (compile included). The ablation trains
+``sapientino-diff`` and ``minecraft-diff`` with each option off in turn.
 
     python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
     python -m benchmarks.presets --quick    # sapientino-diff and minecraft-diff presets only
@@ -23,7 +22,7 @@ import time
 
 import jax
 
-from benchmarks.common import machine_info, md_table, merge_main
+from benchmarks.common import PRESET_SUCCESS, machine_info, md_table, merge_main
 
 NAME = "presets"
 ENVS = {  # env -> game
@@ -31,33 +30,31 @@ ENVS = {  # env -> game
     "minecraft-teleport": "minecraft", "minecraft-diff": "minecraft",
     "breakout-bullets": "breakout", "breakout-ball": "breakout",
 }
-GOALS = {  # issue 5: success judged by the true DFA on 1000 episodes
-    "sapientino-omni": 0.95, "sapientino-diff": 0.95, "minecraft-teleport": 0.95,
-    "minecraft-diff": 0.95, "breakout-bullets": 0.95, "breakout-ball": 0.9,
-}
 ABLATION = {  # label -> PPOConfig overrides on the variant-B preset
-    "shared head, no uniform term": {"dfa_heads": False, "uniform_coef": 0.0},
+    "shared head, no uniform term": {"network": {"dfa_heads": False}, "uniform_coef": 0.0},
     "per-state heads only": {"uniform_coef": 0.0},
-    "uniform term only": {"dfa_heads": False},
+    "uniform term only": {"network": {"dfa_heads": False}},
 }
 
 
 def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
-    import rbil_jax.imitation as im
+    from rbil_jax.pipeline import ImitationConfig, stages
+    from rbil_jax.pipeline.games import get_game
 
     n = 64 if smoke else 1000
-    cfg = im.ImitationConfig(game=ENVS[env_name], quick=smoke, eval_episodes=n)
-    _, dfa = im.true_task(cfg)
+    cfg = ImitationConfig(game=ENVS[env_name], quick=smoke, eval_episodes=n)
+    _, dfa = stages.true_task(cfg)
+    role = "expert" if get_game(cfg.game).env_name("expert") == env_name else "learner"
     t0 = time.perf_counter()
-    benv, params, pcfg, policy, _ = im.train_with_bolt(
-        cfg, env_name, overrides, dfa, jax.random.PRNGKey(seed), None, None, env_name
-    )
+    trained = stages.train_bolted(cfg, role, dfa, jax.random.PRNGKey(seed), overrides)
     wall = time.perf_counter() - t0
-    ev = im.verdict(cfg, benv, params, pcfg, policy, dfa, jax.random.PRNGKey(seed + 1))
+    ev = stages.verdict(cfg, trained, dfa, jax.random.PRNGKey(seed + 1))
+    pcfg = trained.config
     return {
         "env": env_name, "task": cfg.task_name, "overrides": overrides,
-        "dfa_heads": pcfg.dfa_heads, "uniform_coef": pcfg.uniform_coef,
-        "env_steps": pcfg.env_steps, "wall_s": wall, "episodes": n,
+        "dfa_heads": pcfg.network.dfa_heads, "uniform_coef": pcfg.uniform_coef,
+        "env_steps": trained.env_steps, "max_env_steps": trained.max_env_steps,
+        "stop_reason": trained.stop_reason, "wall_s": wall, "episodes": n,
         "success_greedy": ev["success_rate_greedy"], "success_sampled": ev["success_rate"],
         "mean_steps_to_success": ev["mean_steps_to_success"], "measured": machine_info()["date"],
     }
@@ -92,17 +89,18 @@ def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
 
 def markdown(result: dict) -> str:
     rows = [[r["env"], r["task"], f"{r['env_steps']:,}", f"{r['wall_s']:.0f}",
-             f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}", GOALS[r["env"]],
-             "met" if r["success_sampled"] >= GOALS[r["env"]] else "**not met**"]
+             f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}",
+             PRESET_SUCCESS[r["env"]],
+             "met" if r["success_sampled"] >= PRESET_SUCCESS[r["env"]] else "**not met**"]
             for r in result["presets"]]
     out = [
         "## PPO presets with the true task bolt", "",
         md_table(["env", "task", "env steps", "wall s", "success (sampled)", "success (greedy)",
                   "goal", "met"], rows), "",
-        "Each preset of `rbil_jax.ppo.PRESETS`, one seed, with the pipeline's bolt on the TRUE "
-        "DFA (progress shaping, goal reward 30, terminate on acceptance); success judged by the "
-        "true DFA on the episodes counted in the JSON (1000), sampled (the goal's figure) and "
-        "greedy policy. Wall time includes compilation. Measured: "
+        "Each preset of `rbil_jax.learners.presets.PRESETS`, one seed, with the pipeline's bolt "
+        "on the TRUE DFA (progress shaping, goal reward 30, terminate on acceptance); success "
+        "judged by the true DFA on the episodes counted in the JSON (1000), sampled (the goal's "
+        "figure) and greedy policy. Wall time includes compilation. Measured: "
         + "; ".join(f"{r['env']} {r.get('measured', '?')}" for r in result["presets"]) + ".",
     ]
     if result["ablation"]:

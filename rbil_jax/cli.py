@@ -2,10 +2,13 @@
 
 Subcommands:
 
-- ``rbil run GAME [--out DIR] [--seed N] [--task NAME] [--algorithm ...] [--oracle ...]
-  [--passive ...] [--trace-stop ...] [--prefixes | --no-prefixes] [--learner grid|continuous]
-  [--episodes N] [--quick] [--resume] [--traces FILE] [--dfa FILE]``: the whole imitation
-  pipeline (:mod:`rbil_jax.pipeline`);
+- ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
+  [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
+  --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
+  [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
+  the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that
+  registers games first; progress bars on a terminal, plain lines otherwise, nothing with
+  ``--quiet``; ``--log`` also logs to TensorBoard, wandb (offline) or CSV in the run folder;
 - ``rbil learn TRACES.json [--algorithm ...] [--oracle ...] [--passive ...] [--out FILE]``:
   learn a DFA from a trace file;
 - ``rbil compile FORMULA --fluents a,b,c [--ldlf] [--dot FILE] [--json FILE] [--trace T]``;
@@ -95,11 +98,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rbil_jax.automata.dfa import DFA
     from rbil_jax.automata.traces import TraceSet
     from rbil_jax.pipeline import ImitationConfig, imitate
+    from rbil_jax.pipeline.display import display_for
+    from rbil_jax.pipeline.loggers import make_loggers
     from rbil_jax.pipeline.run import check_resume
     from rbil_jax.pipeline.stages import check_fluents, true_task
 
+    _import_modules(args.imports)
     options = {"seed": args.seed, "quick": args.quick}
-    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner"):
+    for name in ("label_noise", "fluent_noise"):
+        if getattr(args, name):
+            options[name] = getattr(args, name)
+    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
     if args.prefixes is not None:
@@ -124,34 +133,70 @@ def cmd_run(args: argparse.Namespace) -> int:
             check_fluents("DFA", dfa.fluents, true_dfa.fluents)
         if out.exists():
             check_resume(out, cfg, args.resume)
+        loggers = make_loggers(args.log, out, config=cfg.to_dict())
     except ValueError as e:
         raise UsageError(str(e)) from e
-    imitate(cfg, out_dir=out, resume=args.resume, progress=print, traces=traces,
-            learned_dfa=dfa)
+    try:
+        imitate(cfg, out_dir=out, resume=args.resume, progress=display_for(args.quiet),
+                traces=traces, learned_dfa=dfa, loggers=loggers)
+    except OSError as e:  # a full disk, a folder that refuses writes: earlier files are intact
+        raise UsageError(f"cannot write the run to {out}: {e.strerror or e} "
+                         f"({e.filename or 'a file'}); the files written so far are intact, "
+                         "rerun with --resume once writes work") from e
     print(f"wrote {out}/report.json")
     return 0
+
+
+def _import_modules(names: list[str] | None) -> None:
+    """Import each module of ``--import`` (one that registers games)."""
+    import importlib
+
+    for name in names or []:
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # noqa: BLE001 - any failure to import is the user's input
+            raise UsageError(f"--import {name}: {type(e).__name__}: {e}") from e
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
     import json
 
+    from rbil_jax.automata.confidence import dfa_confidence
     from rbil_jax.automata.learn import learn_dfa
     from rbil_jax.automata.traces import TraceSet
 
+    opts = {"oracle": args.oracle, "passive": args.passive} if args.algorithm == "lstar" else {}
     try:
         traces = TraceSet.load(args.traces)
-        dfa, info = learn_dfa(
-            traces, algorithm=args.algorithm, oracle=args.oracle, passive=args.passive,
-            return_info=True,
-        )
+        dfa, info = learn_dfa(traces, algorithm=args.algorithm, return_info=True, **opts)
+        conf = None if args.no_confidence else dfa_confidence(
+            traces, args.algorithm, seed=args.seed, folds=args.folds,
+            resamples=args.resamples, **opts)
     except ValueError as e:
         raise UsageError(str(e)) from e
     _print_dfa(dfa)
-    print(json.dumps({k: v for k, v in info.items() if not isinstance(v, dict)}, default=str))
+    shown = {k: v for k, v in info.items() if not isinstance(v, dict | list)}
+    print(json.dumps(shown, default=str))
+    if conf is not None:
+        _print_confidence(conf, traces.fluents)
     if args.out:
         dfa.to_json(args.out, indent=2)
         print(f"wrote {args.out}")
     return 0
+
+
+def _print_confidence(conf: dict, fluents: Sequence[str]) -> None:
+    """The confidence figures of ``rbil learn``, for people."""
+    cv = conf["cv_accuracy"]
+    stab = conf["stability"]
+    print(f"confidence ({conf['algorithm']}, seed {conf['seed']}): cross-validated accuracy "
+          f"{'-' if cv is None else f'{cv:.3f}'}, {conf['n_overruled']} of "
+          f"{conf['n_traces']} traces overruled, bootstrap stability "
+          f"{'-' if stab is None else f'{stab:.2f}'} ({conf['n_distinct_dfas']} distinct DFAs)")
+    for d in conf["disagreements"]:
+        word = ", ".join("+".join(step) or "{}" for step in d["trace"])
+        print(f"  resampled DFAs disagree on [{word}]: the learned DFA says "
+              f"{'accept' if d['reference'] else 'reject'} (collect more data there)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -167,10 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
         TRACE_STOPS,
         ImitationConfig,
     )
-    from rbil_jax.pipeline.games import GAMES
+    from rbil_jax.pipeline.games import games
 
+    GAMES = games()
     r = sub.add_parser("run", help="the whole pipeline: expert -> traces -> DFA -> learner")
-    r.add_argument("game", choices=sorted(GAMES))
+    r.add_argument("game", help=f"a registered game ({', '.join(sorted(GAMES))}, or one that "
+                   "--import registers)")
     r.add_argument("--out", help="output folder (default runs/<game>-<time>)")
     r.add_argument("--seed", type=int, default=0)
     defaults = ImitationConfig()
@@ -196,14 +243,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",
                    help="label whole episodes only")
     r.add_argument("--task", help="a task of the game (default: the game's)")
+    r.add_argument("--formula", help="the task as a formula over the game's fluents")
+    r.add_argument("--logic", choices=("ltlf", "ldlf"), help="the formula's logic (default ltlf)")
+    r.add_argument("--import", dest="imports", action="append", metavar="MODULE",
+                   help="import MODULE first (a module that registers games); repeatable")
     r.add_argument("--learner", choices=LEARNERS,
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
+    r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
+                   help="flip each collected trace's label with this probability (learn with "
+                   "--algorithm maxsat or edsm_noisy)")
+    r.add_argument("--fluent-noise", dest="fluent_noise", type=float, default=0.0,
+                   help="flip each collected fluent bit per step with this probability")
     r.add_argument("--quick", action="store_true", help="tiny budgets (smoke runs)")
     r.add_argument("--resume", action="store_true", help="continue the run in --out")
     r.add_argument("--traces", help="learn from this TraceSet JSON instead of an expert")
     r.add_argument("--dfa", help="train the learner with this DFA JSON as the bolt")
+    r.add_argument("--log", action="append", metavar="NAME",
+                   help="also log to tensorboard, wandb (offline) or csv, in the run folder; "
+                   "repeatable or comma-separated (tensorboard, wandb: pip install -e "
+                   "\".[log]\")")
+    r.add_argument("-q", "--quiet", action="store_true",
+                   help="print nothing but errors and the final 'wrote' line")
     r.set_defaults(func=cmd_run)
 
     le = sub.add_parser("learn", help="learn a DFA from a TraceSet JSON file")
@@ -212,6 +274,12 @@ def build_parser() -> argparse.ArgumentParser:
     le.add_argument("--oracle", choices=ORACLES, default="open")
     le.add_argument("--passive", choices=PASSIVE, default="rpni")
     le.add_argument("--out", help="write the learned DFA JSON here")
+    le.add_argument("--seed", type=int, default=0, help="the confidence figures' seed")
+    le.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")
+    le.add_argument("--resamples", type=int, default=10,
+                    help="bootstrap resamples for the stability (default 10)")
+    le.add_argument("--no-confidence", action="store_true",
+                    help="skip the confidence figures (cross-validation, bootstrap)")
     le.set_defaults(func=cmd_learn)
 
     c = sub.add_parser("compile", help="compile an LTLf/LDLf formula to a minimal DFA")

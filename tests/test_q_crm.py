@@ -180,7 +180,7 @@ def test_vmap_over_seeds_and_chunked_resume(tmp_path):
     many = jax.jit(jax.vmap(trainer.train))(keys)
     ckpt = tmp_path / "crm.msgpack"
     train_chunked(trainer, 4, keys[1], ckpt, chunk_updates=2)
-    q, metrics = train_chunked(trainer, 6, keys[1], ckpt, chunk_updates=2)
+    q, metrics, _ = train_chunked(trainer, 6, keys[1], ckpt, chunk_updates=2)
     np.testing.assert_allclose(np.asarray(q), np.asarray(many.runner_state.q_table[1]),
                                rtol=1e-6, atol=1e-7)
     for k, v in many.metrics.items():

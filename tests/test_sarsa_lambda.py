@@ -127,7 +127,7 @@ def test_train_chunked_checkpoint_resume_equals_one_call(tmp_path):
     whole = jax.jit(trainer.train)(KEY)
     ckpt = tmp_path / "sarsa.msgpack"
     train_chunked(trainer, 4, KEY, ckpt, chunk_updates=2)  # "interrupted" after 4 updates
-    q, metrics = train_chunked(trainer, 6, KEY, ckpt, chunk_updates=2)
+    q, metrics, _ = train_chunked(trainer, 6, KEY, ckpt, chunk_updates=2)
     np.testing.assert_array_equal(np.asarray(q), np.asarray(whole.runner_state.q_table))
     for k, v in whole.metrics.items():
         np.testing.assert_array_equal(metrics[k], np.asarray(v), err_msg=k)

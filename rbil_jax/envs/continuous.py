@@ -27,7 +27,7 @@ facing north, at rest.
 Every step costs ``reward_per_step`` (-0.01). The episode ends (``done = 1``) at the horizon
 (``horizon`` steps, default 200); the env itself never terminates earlier (the bolt does).
 brax's ``EpisodeWrapper`` should be given ``episode_length = horizon``
-(:mod:`rbil_jax.continuous_train` does); the horizon is then a terminal step, as the project's
+(:mod:`rbil_jax.learners.brax_ppo` does); the horizon is then a terminal step, as the project's
 PPO treats truncation.
 
 **Fluents** (as the grid game's): the task colours in order, then ``bad_beep``; a beep on a

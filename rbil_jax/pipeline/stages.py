@@ -26,13 +26,15 @@ import numpy as np
 from rbil_jax.automata.dfa import DFA, equivalent, ignore_failures, stop_at_accept
 from rbil_jax.automata.traces import TraceSet
 from rbil_jax.bolt import BoltWrapper, RestrainingBolt
-from rbil_jax.envs.base import Task, make
+from rbil_jax.envs.base import Task
 from rbil_jax.pipeline import rollout as ro
-from rbil_jax.pipeline.config import ImitationConfig, learner_overrides, ppo_config
+from rbil_jax.pipeline.config import ImitationConfig, ppo_config
 from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.monitor import Monitor
 from rbil_jax.pipeline.training import train_chunked
 
-Progress = Callable[[str], None] | None
+#: a :class:`~rbil_jax.pipeline.monitor.Monitor`, a function of lines (e.g. ``print``) or None
+Progress = Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +52,8 @@ class Trained:
       metrics: per-update (or per-eval) training figures, host arrays.
       actor: ``actor(greedy) -> act(key, obs) -> actions`` (:data:`rollout.Actor`).
       env_steps: env steps trained.
+      max_env_steps: the budget's maximum; stop_reason: why training stopped (``"target"``,
+        ``"plateau"``, ``"budget"``: :class:`~rbil_jax.pipeline.training.Budget`).
     """
 
     env_name: str
@@ -62,6 +66,8 @@ class Trained:
     metrics: dict[str, np.ndarray]
     actor: Callable[[bool], ro.Actor]
     env_steps: int
+    max_env_steps: int
+    stop_reason: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +90,7 @@ class Learned:
 
 def true_task(cfg: ImitationConfig) -> tuple[Task, DFA]:
     """The run's task and its true DFA (compiled from the formula)."""
-    task = get_game(cfg.game).tasks()[cfg.task_name]
+    task = cfg.task_spec
     return task, task.dfa()
 
 
@@ -125,25 +131,34 @@ def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
                          f"{list(want)}" + (f" (missing: {missing})" if missing else ""))
 
 
-def _train_bolted(cfg: ImitationConfig, env_name: str, overrides: dict, dfa: DFA, key,
-                  checkpoint: Path | None, progress: Progress, label: str) -> Trained:
+def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
+                 overrides: dict | None = None, checkpoint: Path | None = None,
+                 progress: Progress = None) -> Trained:
+    """PPO on the game's ``role`` env (``"expert"`` or ``"learner"``) behind a bolt on
+    ``dfa``: the env's preset with ``overrides`` (default: the config's ``expert_ppo`` /
+    ``learner_ppo``), trained in checkpointed chunks until the config's budget stops it."""
     from rbil_jax.learners.ppo import make_train
 
-    env, params = make(env_name, **cfg.env_kwargs)
+    if overrides is None:
+        overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
+    game = get_game(cfg.game)
+    env, params = game.make_env(role, cfg.env_kwargs)
+    env_name = game.env_name(role)
     pcfg = ppo_config(env_name, overrides, cfg.quick)
     benv = bolted(env, dfa, cfg, pcfg.gamma)
     trainer = make_train(pcfg, benv, params)
-    policy, metrics = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
-                                    cfg.chunk_updates, progress, label)
+    policy, metrics, reason = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
+                                            cfg.chunk_updates, Monitor.of(progress), role,
+                                            cfg.budget)
     return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
-                   lambda greedy: trainer.actor(policy, greedy), pcfg.env_steps)
+                   lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
+                   pcfg.env_steps, reason)
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
                  checkpoint: Path | None = None, progress: Progress = None) -> Trained:
     """Stage 1: PPO on the game's variant A with the true task bolt."""
-    return _train_bolted(cfg, get_game(cfg.game).expert_env, cfg.expert_ppo, true_dfa, key,
-                         checkpoint, progress, "expert")
+    return train_bolted(cfg, "expert", true_dfa, key, checkpoint=checkpoint, progress=progress)
 
 
 def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
@@ -151,7 +166,8 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     """Stage 2: ``cfg.n_episodes`` expert episodes, a ``cfg.epsilon`` share of random actions
     (the last ``cfg.random_share`` of the episodes fully random), each stopped as
     ``cfg.trace_stop`` says, projected onto the fluents (empty steps dropped) and labelled by
-    the true DFA."""
+    the true DFA; with ``cfg.fluent_noise`` the stored steps' fluents are flipped (the labels
+    stay the true episodes'), with ``cfg.label_noise`` the labels."""
     n = int(cfg.n_episodes)
     n_random = int(round(cfg.random_share * n))
     eps = np.full(n, cfg.epsilon, np.float32)
@@ -160,11 +176,30 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
     act = ro.explore(expert.actor(False), eps, n_actions)
     cenv = trace_env(expert.base_env, true_dfa, cfg, expert.config.gamma)
     episodes = ro.rollout(cenv, expert.params, act, key, n)
-    traces = _label(episodes, true_dfa, cenv.fluent_names, cfg.prefixes)
     whole = _label(episodes, true_dfa, cenv.fluent_names, False)
+    traces = _noisy_traces(cfg, episodes, true_dfa, cenv.fluent_names)
     stats = {"episodes": n, "random_episodes": n_random,
              "episode_success_rate": len(whole.positive) / n, **traces.summary()}
     return Traces(traces, stats, episodes)
+
+
+def _noisy_traces(cfg: ImitationConfig, episodes: ro.Episodes, dfa: DFA,
+                  names: tuple[str, ...]) -> TraceSet:
+    """The labelled traces of ``episodes``, with the config's fluent and label noise."""
+    from rbil_jax.automata.traces import flip_fluents, flip_labels
+
+    if not (cfg.fluent_noise or cfg.label_noise):
+        return _label(episodes, dfa, names, cfg.prefixes)
+    observed = None
+    if cfg.fluent_noise:
+        observed = flip_fluents(episodes.fluents, cfg.fluent_noise, seed=cfg.seed + 1000,
+                                lengths=episodes.lengths)
+    traces = TraceSet.from_episodes(episodes.fluents, dfa, names, prefixes=cfg.prefixes,
+                                    drop_empty=True, lengths=episodes.lengths,
+                                    observed=observed, conflicts="keep")
+    if cfg.label_noise:
+        traces = flip_labels(traces, cfg.label_noise, seed=cfg.seed + 2000)
+    return traces
 
 
 def _label(episodes: ro.Episodes, dfa: DFA, names: tuple[str, ...], prefixes: bool) -> TraceSet:
@@ -176,15 +211,32 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
     """Stage 3: the bolt's DFA learned from the labelled traces."""
     from rbil_jax.automata.learn import learn_dfa
 
-    dfa, info = learn_dfa(traces, algorithm=cfg.algorithm, oracle=cfg.oracle,
-                          passive=cfg.passive, return_info=True)
+    dfa, info = learn_dfa(traces, **learner_options(cfg), return_info=True)
     return Learned(dfa, info)
+
+
+def learner_options(cfg: ImitationConfig) -> dict[str, Any]:
+    """The :func:`rbil_jax.learn_dfa` options of the config's DFA learner."""
+    if cfg.algorithm == "lstar":
+        return {"algorithm": "lstar", "oracle": cfg.oracle, "passive": cfg.passive}
+    return {"algorithm": cfg.algorithm}
+
+
+def confidence(cfg: ImitationConfig, traces: TraceSet) -> dict[str, Any]:
+    """The learned DFA's confidence figures (:func:`rbil_jax.automata.confidence
+    .dfa_confidence` with the config's learner and seed; 3 folds and 5 bootstrap resamples,
+    so that it costs about eight times the learning), for the report."""
+    from rbil_jax.automata.confidence import dfa_confidence
+
+    opts = learner_options(cfg)
+    return dfa_confidence(traces, opts.pop("algorithm"), seed=cfg.seed, folds=3, resamples=5,
+                          **opts)
 
 
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
     """Traces of random variant-B play (stopped as ``cfg.trace_stop`` says), labelled by the
     true DFA with every prefix: the learned DFA's held-out test set."""
-    env, params = make(get_game(cfg.game).learner_env, **cfg.env_kwargs)
+    env, params = get_game(cfg.game).make_env("learner", cfg.env_kwargs)
     benv = trace_env(env, true_dfa, cfg, 0.99)
     act = ro.random_actor(int(benv.action_space(params).n))
     return _label(ro.rollout(benv, params, act, key, int(cfg.heldout_episodes)), true_dfa,
@@ -195,7 +247,9 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
               key: jax.Array) -> dict[str, Any]:
     """The learned DFA against the true one: equivalence (over all symbols, over those the
     game produces, and up to the first acceptance, where the learner's bolt ends an episode)
-    and the held-out accuracy on random variant-B play. The report's ``dfa`` entry."""
+    and the held-out accuracy on random variant-B play; with ``cfg.confidence`` and traces,
+    the confidence figures a user can read without the true DFA (:func:`confidence`). The
+    report's ``dfa`` entry."""
     from rbil_jax.automata.learn import dfa_report
 
     held = heldout_traces(cfg, true_dfa, key)
@@ -214,6 +268,8 @@ def judge_dfa(cfg: ImitationConfig, learned: Learned, true_dfa: DFA, traces: Tra
         "equivalent_until_accept": bool(eq_stop),
         "counterexample_until_accept": _word(cex_stop),
         "heldout_accuracy": rep["accuracy"], "heldout_bcr": rep["bcr"],
+        "confidence": confidence(cfg, traces) if cfg.confidence and traces is not None
+        else None,
         "report": rep, "info": learned.info,
     }
 
@@ -242,8 +298,7 @@ def train_learner(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
     """
     if cfg.learner == "continuous":
         return _train_continuous(cfg, dfa, progress)
-    return _train_bolted(cfg, get_game(cfg.game).learner_env, learner_overrides(cfg), dfa, key,
-                         checkpoint, progress, "learner")
+    return train_bolted(cfg, "learner", dfa, key, checkpoint=checkpoint, progress=progress)
 
 
 def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Trained:
@@ -251,12 +306,11 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
     overrides its entries)."""
     from rbil_jax.learners.brax_ppo import BraxAsEnv, brax_actor, train_continuous
 
-    say = progress or (lambda s: None)
+    monitor = Monitor.of(progress)
 
     def show(step: int, m: dict) -> None:
-        say(f"  continuous learner  steps {step:,}  accepted "
-            f"{m.get('eval/episode_bolt_accepted', float('nan')):.3f}  return "
-            f"{m.get('eval/episode_reward', float('nan')):.3f}")
+        monitor.advance(step, success=m.get("eval/episode_bolt_accepted", float("nan")),
+                        ret=m.get("eval/episode_reward", float("nan")))
 
     res = train_continuous(dfa, "smoke" if cfg.quick else "rgb", seed=cfg.seed, progress=show,
                            **cfg.learner_ppo)
@@ -267,9 +321,11 @@ def _train_continuous(cfg: ImitationConfig, dfa: DFA, progress: Progress) -> Tra
         "goal_success": np.asarray([m.get("eval/episode_bolt_accepted", np.nan) for _, m in hist]),
         "episode_return": np.asarray([m.get("eval/episode_reward", np.nan) for _, m in hist]),
     }
+    monitor.metrics("learner", metrics)
     return Trained("sapientino-continuous", env, res.eval_env, env.default_params, "brax_ppo",
                    res.config, res.params, metrics,
-                   lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps))
+                   lambda greedy: brax_actor(res, deterministic=greedy), int(res.steps),
+                   int(res.steps), "budget")
 
 
 def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Array,
