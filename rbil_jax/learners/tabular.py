@@ -55,8 +55,8 @@ def check_sizes(config: Any) -> None:
 
 
 def check_exploration(config: Any) -> None:
-    """Validate ``gamma``, ``lr``, ``eps_start``, ``eps_end``, ``eps_steps``, ``q_init``,
-    ``tie_break`` and ``eval_epsilon``.
+    """Validate ``gamma``, ``lr``, ``eps_start``, ``eps_end``, ``eps_steps``, ``q_init`` (if
+    the config has one), ``tie_break`` and ``eval_epsilon``.
 
     Raises:
       ValueError: naming the bad field and its valid range or choices.
@@ -70,7 +70,7 @@ def check_exploration(config: Any) -> None:
             raise ValueError(f"{name} must be in [0, 1], got {getattr(config, name)}")
     if not isinstance(config.eps_steps, int | np.integer) or config.eps_steps < 0:
         raise ValueError(f"eps_steps must be an integer >= 0, got {config.eps_steps!r}")
-    if not np.isfinite(config.q_init):
+    if not np.isfinite(getattr(config, "q_init", 0.0)):
         raise ValueError(f"q_init must be finite, got {config.q_init}")
     if config.tie_break not in TIE_BREAKS:
         raise ValueError(f"unknown tie_break {config.tie_break!r}; valid: {list(TIE_BREAKS)}")
