@@ -4,9 +4,12 @@ Subcommands:
 
 - ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
   [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
-  --no-prefixes] [--learner grid|continuous] [--episodes N] [--quick] [--resume]
+  --no-prefixes] [--learner grid|continuous] [--expert-algo A] [--learner-algo A]
+  [--episodes N] [--quick] [--resume]
   [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
-  the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--import`` imports a module that
+  the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--expert-algo`` /
+  ``--learner-algo`` choose each agent's learner (ppo, sarsa_lambda, q_crm, dqn_crm:
+  :mod:`rbil_jax.learners.registry`); ``--import`` imports a module that
   registers games first; progress bars on a terminal, plain lines otherwise, nothing with
   ``--quiet``; ``--log`` also logs to TensorBoard, wandb (offline) or CSV in the run folder;
 - ``rbil learn TRACES.json [--algorithm ...] [--oracle ...] [--passive ...] [--out FILE]``:
@@ -108,7 +111,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name in ("label_noise", "fluent_noise"):
         if getattr(args, name):
             options[name] = getattr(args, name)
-    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic"):
+    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic",
+                 "expert_algo", "learner_algo"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
     if args.prefixes is not None:
@@ -206,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True)
     from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
+    from rbil_jax.learners.registry import ALGOS
     from rbil_jax.pipeline.config import (
         LEARNERS,
         LEARNING_DEFAULTS,
@@ -250,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--learner", choices=LEARNERS,
                    help="the learner: the game's variant B (grid, default) or, for sapientino, "
                         "the brax robot sapientino-continuous (continuous)")
+    for role in ("expert", "learner"):
+        r.add_argument(f"--{role}-algo", dest=f"{role}_algo", choices=ALGOS,
+                       help=f"the {role}'s learner (default ppo; sarsa_lambda and q_crm are "
+                       "tabular: the game's env needs tabular_index)")
     r.add_argument("--episodes", type=int, help="expert episodes for traces")
     r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
                    help="flip each collected trace's label with this probability (learn with "

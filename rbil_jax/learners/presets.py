@@ -28,10 +28,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from rbil_jax.learners.dqn_crm import DQNCRMConfig
 from rbil_jax.learners.networks import Network
 from rbil_jax.learners.novelty import Novelty
 from rbil_jax.learners.ppo import Polish, PPOConfig
 from rbil_jax.learners.q_crm import QCRMConfig
+from rbil_jax.learners.registry import check_algo
 from rbil_jax.learners.sarsa_lambda import SarsaLambdaConfig
 
 _HEADS = Network(hidden_sizes=(128, 128), dfa_heads=True)
@@ -96,6 +98,7 @@ LEARNER_PRESETS: dict[str, dict[str, Any]] = {
         "craft": QCRMConfig(num_envs=16, num_steps=64, total_timesteps=2_000_000, gamma=0.9,
                             lr=0.5, eps_start=0.1, eps_end=0.1, q_init=2.0),
     },
+    "dqn_crm": {"default": DQNCRMConfig()},
 }
 
 
@@ -105,16 +108,16 @@ def preset(env_name: str) -> PPOConfig:
 
 
 def learner_preset(learner: str, env_name: str) -> Any:
-    """The preset config of ``learner`` (``"ppo"`` or a key of :data:`LEARNER_PRESETS`) for
-    ``env_name`` (the learner's ``"default"`` for an env without one).
+    """The preset config of ``learner`` (one of :data:`rbil_jax.learners.registry.ALGOS`:
+    ``"ppo"`` or a key of :data:`LEARNER_PRESETS`) for ``env_name`` (the learner's
+    ``"default"`` for an env without one).
 
     Raises:
       ValueError: an unknown learner (the valid ones named).
     """
+    check_algo(learner)
     if learner == "ppo":
         return preset(env_name)
-    if learner not in LEARNER_PRESETS:
-        raise ValueError(f"unknown learner {learner!r}; valid: {['ppo', *LEARNER_PRESETS]}")
     table = LEARNER_PRESETS[learner]
     return table.get(env_name, table["default"])
 

@@ -1,4 +1,4 @@
-"""The configuration of a pipeline run, and the PPO configs it implies."""
+"""The configuration of a pipeline run, and the learner configs it implies."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE
 from rbil_jax.bolt import SHAPING_MODES
 from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
-from rbil_jax.learners.presets import preset, with_overrides
+from rbil_jax.learners.presets import learner_preset, preset, with_overrides
+from rbil_jax.learners.registry import TABULAR, check_algo, check_env
 from rbil_jax.pipeline.games import get_game
 
 #: the defaults of the :class:`ImitationConfig` fields a game may choose (``Game.defaults``):
@@ -27,6 +28,10 @@ TERMINATIONS = ("accept", "accept_or_fail")
 #: quick budgets (tests, notebooks, smoke runs): the whole pipeline in well under a minute
 QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64)
 QUICK_PPO = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32, num_minibatches=4)
+_QUICK_TABLE = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32)
+#: the quick budgets of every learner (:data:`rbil_jax.learners.registry.ALGOS`)
+QUICK_BY_ALGO = {"ppo": QUICK_PPO, "sarsa_lambda": _QUICK_TABLE, "q_crm": _QUICK_TABLE,
+                 "dqn_crm": dict(_QUICK_TABLE, buffer_size=4096, learning_starts=256)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,9 +70,13 @@ class ImitationConfig:
         still the true DFA's); ``"accept_or_fail"`` also at the first failure.
       eval_episodes: learner episodes judged by the true DFA.
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
-      expert_ppo, learner_ppo: ``PPOConfig`` overrides on the env's preset
-        (:func:`rbil_jax.learners.presets.with_overrides`), over the game's own
-        (``Game.defaults``).
+      expert_algo, learner_algo: each agent's learner (:data:`rbil_jax.learners.registry
+        .ALGOS`): ``"ppo"``, ``"sarsa_lambda"``, ``"q_crm"`` or ``"dqn_crm"``; the tabular
+        ones need the game's env to have the tabular protocol.
+      expert_ppo, learner_ppo: overrides on the env's preset of the agent's learner (a
+        ``PPOConfig`` for PPO, else that learner's config:
+        :func:`rbil_jax.learners.presets.learner_preset`, :func:`~rbil_jax.learners.presets
+        .with_overrides`), over the game's own (``Game.defaults``).
       env_overrides: ``make`` overrides for both variants (e.g. breakout ``cols``), on top of
         what the task needs (:attr:`env_kwargs`).
       target_success, patience: when expert and learner stop training before their preset's
@@ -112,6 +121,8 @@ class ImitationConfig:
     trace_stop: str | None = None
     eval_episodes: int = 1000
     heldout_episodes: int = 1000
+    expert_algo: str = "ppo"
+    learner_algo: str = "ppo"
     expert_ppo: dict = dataclasses.field(default_factory=dict)
     learner_ppo: dict = dataclasses.field(default_factory=dict)
     env_overrides: dict = dataclasses.field(default_factory=dict)
@@ -144,6 +155,7 @@ class ImitationConfig:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
         if self.learner == "continuous" and self.game != "sapientino":
             raise ValueError(f"learner 'continuous' exists for sapientino only, not {self.game!r}")
+        self._check_algos(game)
         for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -155,6 +167,18 @@ class ImitationConfig:
                      "fluent_noise"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
+    def _check_algos(self, game: Any) -> None:
+        """Each agent's learner is known, and a tabular one has the tabular protocol."""
+        for role in ("expert", "learner"):
+            algo = getattr(self, f"{role}_algo")
+            check_algo(algo, f"{role}_algo")
+            if role == "learner" and self.learner == "continuous" and algo != "ppo":
+                raise ValueError(f"learner 'continuous' trains with brax's PPO; learner_algo "
+                                 f"must be 'ppo', not {algo!r}")
+            if algo in TABULAR and not (role == "learner" and self.learner == "continuous"):
+                env, _ = game.make_env(role, self.env_kwargs)
+                check_env(algo, env, game.env_name(role))
 
     @functools.cached_property
     def task_spec(self) -> Task:
@@ -195,6 +219,21 @@ class ImitationConfig:
     def digest(self) -> str:
         """A short hash of the config (resume refuses a run directory of another config)."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def agent_config(algo: str, env_name: str, overrides: dict, quick: bool) -> Any:
+    """The preset config of learner ``algo`` for ``env_name``
+    (:func:`rbil_jax.learners.presets.learner_preset`), with its quick budget
+    (:data:`QUICK_BY_ALGO`) under ``quick``, then ``overrides``.
+
+    Raises:
+      ValueError: an unknown learner, or an unknown or bad override.
+    """
+    check_algo(algo)
+    base = learner_preset(algo, env_name)
+    if quick:
+        base = base.replace(**QUICK_BY_ALGO[algo])
+    return with_overrides(base, overrides)
 
 
 def ppo_config(env_name: str, overrides: dict, quick: bool) -> PPOConfig:

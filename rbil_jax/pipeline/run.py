@@ -250,8 +250,9 @@ def _expert_and_traces(cfg, run: RunDir, keys, true_dfa: DFA, traces: TraceSet |
         loaded = TraceSet.load(str(run.path("traces.json")))
         return None, stages.Traces(loaded, data["traces"], None)
     clock.start()
-    say.stage("expert", f"stage 1/5: expert PPO on {get_game(cfg.game).env_name('expert')} "
-              "with the true bolt", _max_steps(cfg, "expert"))
+    say.stage("expert", f"stage 1/5: expert {cfg.expert_algo} on "
+              f"{get_game(cfg.game).env_name('expert')} with the true bolt",
+              _max_steps(cfg, "expert"))
     expert = stages.train_expert(cfg, true_dfa, keys[0], run.checkpoint("expert"), say)
     ev = stages.verdict(cfg, expert, true_dfa, keys[1])
     clock.stop("expert")
@@ -313,12 +314,9 @@ def _scalars(d: dict) -> dict[str, Any]:
 
 def _max_steps(cfg: ImitationConfig, role: str) -> int | None:
     """The env steps the ``role``'s training takes at most (the bar's length)."""
-    from rbil_jax.pipeline.config import ppo_config
-
     if role == "learner" and cfg.learner == "continuous":
         return None
-    overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
-    return ppo_config(get_game(cfg.game).env_name(role), overrides, cfg.quick).env_steps
+    return stages.role_config(cfg, role).env_steps
 
 
 def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock: _Clock,
@@ -326,7 +324,7 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
     """Stages 4-5: the learner with ``dfa`` as bolt, judged by the true DFA."""
     clock.start()
     where = "sapientino-continuous (brax PPO)" if cfg.learner == "continuous" else (
-        get_game(cfg.game).env_name("learner"))
+        f"{get_game(cfg.game).env_name('learner')} ({cfg.learner_algo})")
     say.stage("learner", f"stage 4/5: learner on {where} with the learned bolt",
               _max_steps(cfg, "learner"))
     learner = stages.train_learner(cfg, dfa, keys[4], run.checkpoint("learner"), say)
@@ -347,12 +345,15 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
 
 
 def trained_entry(trained: stages.Trained, ev: dict) -> dict[str, Any]:
-    """The report entry of a trained policy: env, trainer config, budget, evaluation, curve."""
+    """The report entry of a trained policy: env, learner (``algorithm``; ``trainer`` too, and
+    its config under that name), env steps trained and the budget's maximum, evaluation,
+    curve."""
     config = trained.config
     if dataclasses.is_dataclass(config):
         config = dataclasses.asdict(config)
     return strict({
         "env": trained.env_name,
+        "algorithm": trained.trainer,
         "trainer": trained.trainer,
         trained.trainer: config,
         "env_steps": int(trained.env_steps),

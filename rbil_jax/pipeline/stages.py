@@ -2,12 +2,14 @@
 
 Per game (De Giacomo, Favorito, Iocchi, Patrizi, ICAPS 2020):
 
-1. :func:`train_expert`: PPO on variant A with the *true* task bolt -> :class:`Trained`;
+1. :func:`train_expert`: the expert's learner (``cfg.expert_algo``, PPO by default) on
+   variant A with the *true* task bolt -> :class:`Trained`;
 2. :func:`collect_traces`: the expert's episodes, with exploration noise, projected onto the
    fluents and labelled by the true DFA -> :class:`Traces`;
 3. :func:`learn`: a DFA consistent with the traces -> :class:`Learned`; :func:`judge_dfa`
    compares it with the true DFA (equivalence, held-out accuracy);
-4. :func:`train_learner`: variant B with the **learned** DFA as bolt -> :class:`Trained`;
+4. :func:`train_learner`: the learner's learner (``cfg.learner_algo``) on variant B with the
+   **learned** DFA as bolt -> :class:`Trained`;
 5. :func:`verdict`: the learner's episodes judged by the **true** DFA.
 
 A user can enter at any stage with their own :class:`TraceSet` or DFA.
@@ -28,7 +30,7 @@ from rbil_jax.automata.traces import TraceSet
 from rbil_jax.bolt import BoltWrapper, RestrainingBolt
 from rbil_jax.envs.base import Task
 from rbil_jax.pipeline import rollout as ro
-from rbil_jax.pipeline.config import ImitationConfig, ppo_config
+from rbil_jax.pipeline.config import ImitationConfig, agent_config
 from rbil_jax.pipeline.games import get_game
 from rbil_jax.pipeline.monitor import Monitor
 from rbil_jax.pipeline.training import train_chunked
@@ -47,7 +49,8 @@ class Trained:
         :class:`~rbil_jax.learners.brax_ppo.BraxAsEnv` view).
       base_env: the env without the bolt.
       params: env params.
-      trainer: ``"ppo"`` or ``"brax_ppo"``; config: its configuration.
+      trainer: the learner (:data:`rbil_jax.learners.registry.ALGOS`, or ``"brax_ppo"``);
+        config: its configuration.
       policy_params: the trained parameters.
       metrics: per-update (or per-eval) training figures, host arrays.
       actor: ``actor(greedy) -> act(key, obs) -> actions`` (:data:`rollout.Actor`).
@@ -131,33 +134,54 @@ def check_fluents(what: str, got: Any, want: Any, subset: bool = False) -> None:
                          f"{list(want)}" + (f" (missing: {missing})" if missing else ""))
 
 
+def role_algo(cfg: ImitationConfig, role: str) -> str:
+    """The learner of the ``role`` agent (``"expert"`` or ``"learner"``): ``cfg.expert_algo``
+    or ``cfg.learner_algo``."""
+    return cfg.expert_algo if role == "expert" else cfg.learner_algo
+
+
+def role_config(cfg: ImitationConfig, role: str, overrides: dict | None = None) -> Any:
+    """The ``role`` agent's learner config: its env's preset, quick under ``cfg.quick``, with
+    ``overrides`` (default: the config's ``expert_ppo`` / ``learner_ppo``)."""
+    if overrides is None:
+        overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
+    return agent_config(role_algo(cfg, role), get_game(cfg.game).env_name(role), overrides,
+                        cfg.quick)
+
+
 def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
                  overrides: dict | None = None, checkpoint: Path | None = None,
                  progress: Progress = None) -> Trained:
-    """PPO on the game's ``role`` env (``"expert"`` or ``"learner"``) behind a bolt on
-    ``dfa``: the env's preset with ``overrides`` (default: the config's ``expert_ppo`` /
-    ``learner_ppo``), trained in checkpointed chunks until the config's budget stops it."""
-    from rbil_jax.learners.ppo import make_train
+    """The ``role`` agent's learner (:func:`role_algo`) on the game's ``role`` env
+    (``"expert"`` or ``"learner"``) behind a bolt on ``dfa``: the env's preset for that
+    learner with ``overrides`` (:func:`role_config`), trained in checkpointed chunks until the
+    config's budget stops it.
 
-    if overrides is None:
-        overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
+    Raises:
+      ValueError: a tabular learner on an env without the tabular protocol, a bad override.
+    """
+    from rbil_jax.learners.registry import check_env, make_train
+
+    algo = role_algo(cfg, role)
     game = get_game(cfg.game)
     env, params = game.make_env(role, cfg.env_kwargs)
     env_name = game.env_name(role)
-    pcfg = ppo_config(env_name, overrides, cfg.quick)
-    benv = bolted(env, dfa, cfg, pcfg.gamma)
-    trainer = make_train(pcfg, benv, params)
-    policy, metrics, reason = train_chunked(trainer, pcfg.num_updates, key, checkpoint,
+    check_env(algo, env, env_name)
+    acfg = role_config(cfg, role, overrides)
+    benv = bolted(env, dfa, cfg, acfg.gamma)
+    trainer = make_train(algo, acfg, benv, params)
+    policy, metrics, reason = train_chunked(trainer, acfg.num_updates, key, checkpoint,
                                             cfg.chunk_updates, Monitor.of(progress), role,
                                             cfg.budget)
-    return Trained(env_name, benv, env, params, "ppo", pcfg, policy, metrics,
+    return Trained(env_name, benv, env, params, algo, acfg, policy, metrics,
                    lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
-                   pcfg.env_steps, reason)
+                   acfg.env_steps, reason)
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
                  checkpoint: Path | None = None, progress: Progress = None) -> Trained:
-    """Stage 1: PPO on the game's variant A with the true task bolt."""
+    """Stage 1: the expert's learner (``cfg.expert_algo``) on the game's variant A with the
+    true task bolt."""
     return train_bolted(cfg, "expert", true_dfa, key, checkpoint=checkpoint, progress=progress)
 
 
@@ -290,8 +314,9 @@ def seen_symbols(*trace_sets: TraceSet | None) -> set[int]:
 
 def train_learner(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
                   checkpoint: Path | None = None, progress: Progress = None) -> Trained:
-    """Stage 4: variant B with ``dfa`` (the learned one) as bolt: PPO on the game's learner
-    env, or with ``cfg.learner == "continuous"`` brax's PPO on ``sapientino-continuous``.
+    """Stage 4: variant B with ``dfa`` (the learned one) as bolt: ``cfg.learner_algo`` on the
+    game's learner env, or with ``cfg.learner == "continuous"`` brax's PPO on
+    ``sapientino-continuous``.
 
     Raises:
       ValueError: the DFA is over fluents the learner's env lacks.
