@@ -80,6 +80,7 @@ def test_learns_the_corridor_and_resumes(tmp_path):
                                atol=1e-6)
 
 
+@pytest.mark.slow
 def test_vmap_over_seeds():
     cfg = D.DQNCRMConfig(num_envs=4, num_steps=8, total_timesteps=4 * 8 * 4,
                          hidden_sizes=(16,), buffer_size=256, learning_starts=32)

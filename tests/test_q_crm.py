@@ -101,7 +101,12 @@ BOLTS = {
 }
 
 
-@pytest.mark.parametrize("name", list(BOLTS))
+# two of the bolts in the default suite (compiles are the cost), all four under -m slow
+FAST_BOLTS = ("two goals progress accept", "a_then_b potential accept_or_fail")
+
+
+@pytest.mark.parametrize("name", [n if n in FAST_BOLTS else pytest.param(n, marks=pytest.mark.slow)
+                                  for n in BOLTS])
 def test_counterfactual_and_update_equal_a_host_loop_over_dfa_states(name):
     goals, opts = BOLTS[name]
     benv = corridor(goals, **opts)
@@ -188,6 +193,7 @@ def test_vmap_over_seeds_and_chunked_resume(tmp_path):
     assert not np.allclose(many.runner_state.q_table[0], many.runner_state.q_table[2])
 
 
+@pytest.mark.slow
 def test_learns_the_corridor_task_in_few_steps():
     benv = corridor(BOLTS[PROGRESS][0], **BOLTS[PROGRESS][1])
     cfg = QCRMConfig(num_envs=4, num_steps=16, total_timesteps=4 * 16 * 8, gamma=0.9,

@@ -66,7 +66,8 @@ def host_sarsa(cfg, envs, n_states, n_actions, n_dfa, key, num_updates):
     return q, e, np.array(actions), counts
 
 
-@pytest.mark.parametrize("traces,tie", [("replacing", "first"), ("accumulating", "random")])
+@pytest.mark.parametrize("traces,tie", [pytest.param("replacing", "first", marks=pytest.mark.slow),
+                                        ("accumulating", "random")])
 def test_chain_equals_plain_python_replay(traces, tie):
     cfg = SarsaLambdaConfig(num_envs=1, num_steps=20, total_timesteps=20 * 15, gamma=0.9,
                             lr=0.3, lam=0.8, traces=traces, eps_start=1.0, eps_end=0.05,
@@ -86,6 +87,7 @@ def test_chain_equals_plain_python_replay(traces, tie):
     assert np.abs(q).max() > 0.1  # and the table moved
 
 
+@pytest.mark.slow
 def test_bolted_corridor_with_parallel_envs_equals_replay():
     """Three envs in one vmap, the DFA state in the table and in the per-state epsilon; the
     parallel updates merged by their batch mean."""
@@ -106,6 +108,7 @@ def test_bolted_corridor_with_parallel_envs_equals_replay():
     assert counts.sum() == cfg.env_steps + cfg.num_envs  # one visit per step and start
 
 
+@pytest.mark.slow
 def test_vmap_over_seeds_equals_one_seed_at_a_time():
     cfg = SarsaLambdaConfig(num_envs=4, num_steps=8, total_timesteps=4 * 8 * 5, gamma=0.9)
     trainer = make_train(cfg, bolted_corridor())
@@ -121,6 +124,7 @@ def test_vmap_over_seeds_equals_one_seed_at_a_time():
     assert not np.allclose(many.runner_state.q_table[0], many.runner_state.q_table[1])
 
 
+@pytest.mark.slow
 def test_train_chunked_checkpoint_resume_equals_one_call(tmp_path):
     cfg = SarsaLambdaConfig(num_envs=4, num_steps=8, total_timesteps=4 * 8 * 6, gamma=0.9)
     trainer = make_train(cfg, bolted_corridor())
@@ -136,6 +140,7 @@ def test_train_chunked_checkpoint_resume_equals_one_call(tmp_path):
     assert int(metrics["env_steps"][-1]) == cfg.env_steps
 
 
+@pytest.mark.slow
 def test_learns_the_bolted_corridor():
     cfg = SarsaLambdaConfig(num_envs=8, num_steps=16, total_timesteps=8 * 16 * 40, gamma=0.9,
                             lr=0.3, lam=0.5, eps_start=0.8, eps_end=0.05, eps_steps=500)
