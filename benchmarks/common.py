@@ -829,6 +829,10 @@ def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
             ok = ok and bool(hits)
             parts.append(f"{e['env']} ({e['budget'] // 1000}k): "
                          + (", ".join(hits) if hits else "none"))
+        missing = sorted(set(ORIGINAL_BUDGETS) - {e.get("game") for e in rows})
+        if missing:  # a game not measured: not met if another already fails, else open
+            parts.append("not measured: " + ", ".join(missing))
+            ok = False if not ok else None
         out.append(goal(gid, "; ".join(parts), ok))
     return out
 

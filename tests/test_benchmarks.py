@@ -54,6 +54,8 @@ OWN_KEYS = {
     "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
     "continuous": {"rows", "goals"},
+    "sample_efficiency": {"envs", "learners", "goals"},
+    "craft_crm": {"maps", "seeds", "ours", "his", "first_reaching", "steps_per_s", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
