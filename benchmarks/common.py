@@ -112,7 +112,9 @@ PUREJAXRL_PYTHON = Competitor("PureJaxRL's python", "--purejaxrl-python",
                               "RBIL_PUREJAXRL_PYTHON",
                               "python of a venv with distrax that sees this project's jax",
                               aliases=("--competitor-python",))
-COMPETITORS = (FLLOAT, LTLF2DFA, DFA_IDENTIFY, PUREJAXRL, PUREJAXRL_PYTHON)
+REWARD_MACHINES = Competitor("reward_machines", "--reward-machines", "RBIL_REWARD_MACHINES_PATH",
+                             "a checkout of RodrigoToroIcarte/reward_machines")
+COMPETITORS = (FLLOAT, LTLF2DFA, DFA_IDENTIFY, PUREJAXRL, PUREJAXRL_PYTHON, REWARD_MACHINES)
 # in a recorded command line, a competitor option's value (a machine's path) reads as this
 REDACTED = "<path>"
 

@@ -46,6 +46,7 @@ import numpy as np
 
 from benchmarks.common import (
     CRAFT_MEDIAN_TARGET,
+    REWARD_MACHINES,
     machine_info,
     md_table,
     result_stem,
@@ -54,10 +55,10 @@ from benchmarks.common import (
 )
 
 NAME = "craft_crm"
-ENV_VAR = "RBIL_REWARD_MACHINES_PATH"
+ENV_VAR = REWARD_MACHINES.env_var
 TICK, WINDOW = 10_000, 1000  # his steps_tic and num_episodes_avg
 HIS_AGENTS = {"crm": "CRM", "hrm": "HRM", "ql": "Q-learning (cross-product)"}
-THRESHOLDS = (0.3, 0.9, 0.99)
+LEVELS = (0.3, 0.9, 0.99)
 INFO_KEYS = ("returned_episode", "returned_episode_success", "returned_episode_length", "task")
 SIZES = {  # maps, seeds, env steps, updates per chunk
     "smoke": (("M1",), 1, 16 * 64 * 10, 5),
@@ -389,11 +390,11 @@ def run(quick: bool, smoke: bool = False, reward_machines: str | None = None) ->
         "env_steps_per_run": steps, "config": _config(steps),
         "ours": rows, "per_map": per_map, "wall_s": wall,
         "steps_per_s": sum(r["env_steps"] for r in per_map) / wall,
-        "first_reaching": {str(x): first_reaching(rows, x) for x in THRESHOLDS},
+        "first_reaching": {str(x): first_reaching(rows, x) for x in LEVELS},
         "his": his,
     }
     if "summaries" in his:
-        result["his_first_reaching"] = {a: {str(x): first_reaching(r, x) for x in THRESHOLDS}
+        result["his_first_reaching"] = {a: {str(x): first_reaching(r, x) for x in LEVELS}
                                         for a, r in his["summaries"].items()}
     return result
 
@@ -411,9 +412,9 @@ def markdown(result: dict, png: str | None = None) -> str:
     header = ["env steps", "ours: q_crm"] + [f"his {HIS_AGENTS[a]}" for a in summaries]
     rows = [[f"{int(s):,}", _at(ours, s)] + [_at(summaries[a], s) for a in summaries]
             for s in marks]
-    reach = [["ours: q_crm"] + [_fmt_steps(result["first_reaching"][str(x)]) for x in THRESHOLDS]]
+    reach = [["ours: q_crm"] + [_fmt_steps(result["first_reaching"][str(x)]) for x in LEVELS]]
     for a, fr in result.get("his_first_reaching", {}).items():
-        reach.append([f"his {HIS_AGENTS[a]}"] + [_fmt_steps(fr[str(x)]) for x in THRESHOLDS])
+        reach.append([f"his {HIS_AGENTS[a]}"] + [_fmt_steps(fr[str(x)]) for x in LEVELS])
     out = [
         "## Craft maps: counterfactual Q-learning vs Toro Icarte's CRM", "",
         f"Median (25th–75th percentile) normalised reward per step over "
@@ -426,7 +427,7 @@ def markdown(result: dict, png: str | None = None) -> str:
                                             else "") + ".", "",
         md_table(header, rows), "",
         "First env steps at which the median reaches a level:", "",
-        md_table(["learner"] + [f"median >= {x}" for x in THRESHOLDS], reach), "",
+        md_table(["learner"] + [f"median >= {x}" for x in LEVELS], reach), "",
         f"Ours: {result['steps_per_s']:,.0f} env steps/s over all runs ({result['wall_s']:.0f} s "
         f"wall for {sum(r['env_steps'] for r in result['per_map']):,} steps, compile included; "
         f"16 envs per run, a map's seeds in one vmap).",

@@ -9,12 +9,13 @@ at checkpoints by :mod:`rbil_jax.pipeline.rollout` (its episodes judged by the t
 actor as trained, ``actor(params, False)``; all seeds in one rollout). The figure per learner
 and env: the first checkpoint at which the median success over seeds reaches 0.95, and whether
 that is within the original's budget (its ``*_config.yaml`` ``nb_steps``: Breakout 75k / 75k,
-Sapientino 75k / 75k, Minecraft 30k / 100k, expert / learner). Tabular learners train to 4x the
-budget; PPO to its preset's steps (capped). Curves: one plot per game, budgets marked. Wall
-time: training only (compile included), all seeds together.
+Sapientino 75k / 75k, Minecraft 30k / 100k, expert / learner). Tabular learners train to the
+last evaluation point (4x the budget; 2x with --quick); PPO to its preset's steps (capped).
+Curves: one plot per game, budgets marked. Wall time: training only (compile included), all
+seeds together.
 
     python -m benchmarks.sample_efficiency            # 6 envs x 3 learners x 3 seeds
-    python -m benchmarks.sample_efficiency --quick    # 2 seeds, PPO capped at 400k steps
+    python -m benchmarks.sample_efficiency --quick    # 2 seeds, few checkpoints, PPO <= 400k
     python -m benchmarks.sample_efficiency --smoke    # sapientino-omni, tiny budgets
     python -m benchmarks.sample_efficiency --merge --envs breakout-ball   # rerun one env
 """
@@ -44,9 +45,14 @@ ENVS = {  # env -> (game, role)
     "breakout-bullets": ("breakout", "expert"), "breakout-ball": ("breakout", "learner"),
 }
 LEARNERS = ("ppo", "sarsa_lambda", "q_crm")
-# evaluation points, as multiples of the original budget; tabular learners train to the last
-TABULAR_POINTS = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
-PPO_POINTS = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)
+# evaluation points per mode, as multiples of the original budget (each evaluation compiles
+# its rollout: quick keeps few); tabular learners train to the last, PPO to its capped preset
+POINTS = {
+    "smoke": {"tabular": (1.0,), "ppo": (1.0,)},
+    "quick": {"tabular": (0.25, 0.5, 1.0, 2.0), "ppo": (1.0, 2.0, 4.0)},
+    "full": {"tabular": (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0),
+             "ppo": (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)},
+}
 SIZES = {  # seeds, episodes per seed and checkpoint, PPO step cap
     "smoke": (1, 16, 16 * 32 * 4), "quick": (2, 100, 400_000), "full": (3, 200, 3_000_000),
 }
@@ -58,8 +64,8 @@ def budget(env_name: str) -> int:
 
 
 def learner_config(algo: str, env_name: str, mode: str) -> Any:
-    """The learner's preset for the env, trained to 4x the budget (tabular) or its preset's
-    steps capped (PPO); tiny under smoke."""
+    """The learner's preset for the env, trained to the mode's last point (tabular) or its
+    preset's steps capped (PPO); tiny under smoke."""
     from rbil_jax.learners.presets import learner_preset
     from rbil_jax.pipeline.config import QUICK_PPO
 
@@ -68,17 +74,17 @@ def learner_config(algo: str, env_name: str, mode: str) -> Any:
     if algo == "ppo":
         cfg = cfg.replace(**QUICK_PPO) if mode == "smoke" else cfg
         return cfg.replace(total_timesteps=min(cfg.total_timesteps, cap))
-    steps = int(TABULAR_POINTS[-1] * budget(env_name))
+    steps = int(POINTS[mode]["tabular"][-1] * budget(env_name))
     if mode == "smoke":
         return cfg.replace(num_envs=16, num_steps=32, total_timesteps=16 * 32 * 4)
     return cfg.replace(total_timesteps=steps)
 
 
-def checkpoints(algo: str, env_name: str, cfg: Any) -> list[int]:
+def checkpoints(algo: str, env_name: str, cfg: Any, mode: str) -> list[int]:
     """Update counts at which to evaluate (sorted, distinct, at least 1, the last update
     included)."""
     batch = cfg.env_steps // cfg.num_updates
-    points = PPO_POINTS if algo == "ppo" else TABULAR_POINTS
+    points = POINTS[mode]["ppo" if algo == "ppo" else "tabular"]
     ups = {max(1, int(p * budget(env_name)) // batch) for p in points}
     return sorted(u for u in ups | {cfg.num_updates} if u <= cfg.num_updates)
 
@@ -129,7 +135,7 @@ def run_one(env_name: str, algo: str, mode: str) -> dict[str, Any]:
     cfg = learner_config(algo, env_name, mode)
     benv, params, dfa = bolted_env(env_name, cfg.gamma)
     trainer = make_trainer(algo, cfg, benv, params)
-    points = checkpoints(algo, env_name, cfg)
+    points = checkpoints(algo, env_name, cfg, mode)
     chunk = int(np.gcd.reduce(np.diff([0, *points])))
     run = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None,
                                                   length=chunk)[0]))

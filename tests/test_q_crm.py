@@ -101,8 +101,8 @@ BOLTS = {
 }
 
 
-# two of the bolts in the default suite (compiles are the cost), all four under -m slow
-FAST_BOLTS = ("two goals progress accept", "a_then_b potential accept_or_fail")
+# one of the bolts in the default suite (compiles are the cost), all four under -m slow
+FAST_BOLTS = ("two goals progress accept",)
 
 
 @pytest.mark.parametrize("name", [n if n in FAST_BOLTS else pytest.param(n, marks=pytest.mark.slow)
