@@ -60,6 +60,8 @@ BENCHMARKS = [
     "presets",
     "ball_ceiling",
     "ball_seeds",
+    "sample_efficiency",
+    "craft_crm",
     "pipeline",
     "continuous",
     "third_party",

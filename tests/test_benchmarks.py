@@ -62,6 +62,8 @@ OWN_KEYS = {
     "continuous": {"rows", "goals"},
     "third_party": {"runs", "throughput"},
     "kill_resume": {"kills", "tally", "missed", "segments_s", "chains", "problems"},
+    "sample_efficiency": {"envs", "learners", "goals"},
+    "craft_crm": {"maps", "seeds", "ours", "his", "first_reaching", "steps_per_s", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
