@@ -387,8 +387,9 @@ def maxsat_identify(
     * ``noise=eps``: the smallest ``n`` whose optimum overrules at most ``floor(eps * total)``
       traces, and that optimum.
     * ``noise=None``: the ``n`` of minimum :func:`description_length` (ties: the smaller);
-      ``n`` grows until a size overrules nothing or its DFA alone needs more bits than the best
-      so far, so no larger size can win.
+      ``n`` grows until a size overrules nothing or its DFA needs more bits than the best so
+      far even if it overruled only the :func:`irreducible_cost` (which every DFA overrules;
+      the description length grows with ``n`` and with the cost), so no larger size can win.
 
     Each size is one RC2 run (:func:`solve_size`) with the budget of its criterion, so sizes
     that cannot qualify stop early.
@@ -502,10 +503,11 @@ def _mdl_search(
         table, acc, cost = incumbent()
         best = SizeResult(_states_of(table), "fallback", int(cost), table, acc)
         best_bits = description_length(best.n, m, best.cost, total)
+    floor = irreducible_cost(apta)  # every DFA overrules at least these traces
     n = 1
     while n <= limit:
-        if n > 1 and n * m * math.log2(n) + n > best_bits:
-            break  # the DFA alone needs more bits than the best so far
+        if description_length(n, m, floor, total) > best_bits:
+            break  # even overruling only the irreducible traces, n states need more bits
         budget = _mdl_budget(n, m, total, best_bits) if math.isfinite(best_bits) else None
         if budget is not None and budget < 0:
             n += 1
