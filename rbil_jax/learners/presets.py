@@ -6,9 +6,13 @@ variant-B pieces (per-DFA-state heads, the uniform term), figures in ``benchmark
 ``total_timesteps`` is a maximum: the pipeline stops earlier once training success stops
 rising (:class:`rbil_jax.pipeline.training.Budget`), so one preset serves every task of a
 game's family.
-The variant-B learners (turning robots, a ball) need both pieces; breakout-ball also needs
-precise aiming (a small entropy bonus and uniform term, a polishing phase) and a novelty bonus
-to find its longest plans.
+
+The variant-B learners (turning robots, a ball) need both pieces, and so do the experts on
+the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: with one
+shared head the expert learns never to beep). The Minecraft learner needs a novelty bonus
+to find its longer plans (without it, it stops after the first few items); breakout-ball
+needs one too, and precise aiming (a small entropy bonus and uniform term, a polishing
+phase).
 """
 
 from __future__ import annotations
@@ -20,7 +24,6 @@ from rbil_jax.learners.networks import Network
 from rbil_jax.learners.novelty import Novelty
 from rbil_jax.learners.ppo import Polish, PPOConfig
 
-_WIDE = Network(hidden_sizes=(128, 128))
 _HEADS = Network(hidden_sizes=(128, 128), dfa_heads=True)
 
 
@@ -30,13 +33,16 @@ def _grid(**kw: Any) -> PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_WIDE),
+    "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_HEADS,
+                             uniform_coef=0.03),
     "sapientino-diff": _grid(total_timesteps=8_000_000, ent_coef=0.05, network=_HEADS,
                              uniform_coef=0.03),
-    "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_WIDE),
+    "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_HEADS,
+                                uniform_coef=0.03),
     "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
-                            uniform_coef=0.03),
-    "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_WIDE),
+                            uniform_coef=0.03, novelty=Novelty(coef=1.0)),
+    "breakout-bullets": _grid(total_timesteps=4_000_000, ent_coef=0.03, network=_HEADS,
+                              uniform_coef=0.03),
     "breakout-ball": _grid(total_timesteps=20_000_000, ent_coef=0.003, network=_HEADS,
                            uniform_coef=0.01, polish=Polish(share=0.2),
                            novelty=Novelty(coef=4.0)),

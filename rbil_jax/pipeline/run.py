@@ -19,8 +19,10 @@ from rbil_jax.automata.dfa import DFA
 from rbil_jax.automata.traces import TraceSet
 from rbil_jax.io import atomic_write_json, read_json, strict
 from rbil_jax.pipeline import stages
+from rbil_jax.pipeline.artifacts import dfa_png, write_artifacts
 from rbil_jax.pipeline.config import ImitationConfig
 from rbil_jax.pipeline.games import get_game
+from rbil_jax.pipeline.loggers import make_loggers
 from rbil_jax.pipeline.monitor import JsonlLogger, Monitor, report_figures
 from rbil_jax.pipeline.rollout import Episodes
 
@@ -162,8 +164,10 @@ def imitate(
       traces: use these labelled traces instead of collecting them (the expert is skipped).
       learned_dfa: use this DFA as the bolt instead of learning one (skips expert and traces).
       artifacts: also write the DOT/SVG picture, curves.png and learner.gif.
-      loggers: more :class:`~rbil_jax.pipeline.monitor.Logger` s (with ``out_dir``, a
-        :class:`~rbil_jax.pipeline.monitor.JsonlLogger` always writes ``metrics.jsonl``).
+      loggers: more :class:`~rbil_jax.pipeline.monitor.Logger` s, or their names
+        (``"tensorboard"``, ``"wandb"``, ``"csv"``: :func:`rbil_jax.pipeline.loggers
+        .make_loggers`, written into ``out_dir``); with ``out_dir``, a
+        :class:`~rbil_jax.pipeline.monitor.JsonlLogger` always writes ``metrics.jsonl``.
 
     Raises:
       ValueError: a bad config, a resume over another config, or traces/DFA over fluents other
@@ -173,7 +177,10 @@ def imitate(
     cfg = resolve_config(game, config)
     run = RunDir(out_dir, cfg, resume)
     extra = [JsonlLogger(run.path("metrics.jsonl"))] if run.out is not None else []
-    say = Monitor.of(progress, [*loggers, *extra])
+    if run.out is None and any(isinstance(lg, str) for lg in loggers):
+        raise ValueError("loggers given by name write into the run folder: give out_dir")
+    made = make_loggers(list(loggers), run.out) if run.out is not None else list(loggers)
+    say = Monitor.of(progress, [*made, *extra])
     try:
         return _imitate(cfg, run, say, traces, learned_dfa, artifacts)
     finally:
@@ -182,8 +189,6 @@ def imitate(
 
 def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
              learned_dfa: DFA | None, artifacts: bool) -> Report:
-    from rbil_jax.pipeline.artifacts import summary, write_artifacts
-
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), 6)
     clock = _Clock()
     task, true_dfa = stages.true_task(cfg)
@@ -207,6 +212,8 @@ def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet |
     _say_dfa(say, data["dfa"])
     say.figures("dfa", {k: v for k, v in data["dfa"].items()
                         if isinstance(v, bool | int | float | str) or v is None})
+    if any(not isinstance(lg, JsonlLogger) for lg in say.loggers):  # a picture costs ~1 s
+        say.image("learned_dfa", dfa_png(learned.dfa))
     learner = _learner(cfg, run, learned.dfa, true_dfa, keys, data, clock, say)
     clock.timings["total"] = float(sum(clock.timings.values()))
     data["timings_s"] = clock.timings
@@ -218,7 +225,7 @@ def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet |
         if artifacts:
             write_artifacts(report, keys[5])
     say.figures("report", report_figures(data))
-    say.note("\n" + summary(report))
+    say.summary(report)
     return report
 
 
