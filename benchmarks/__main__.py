@@ -61,6 +61,7 @@ BENCHMARKS = [
     "ball_ceiling",
     "ball_seeds",
     "pipeline",
+    "noisy_learning",
     "continuous",
     "scaling",
 ]

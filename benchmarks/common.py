@@ -475,6 +475,11 @@ PRESET_SUCCESS = {env: lim for limits in PRESET_GOALS.values() for env, lim in l
 PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
 SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
 CONTINUOUS_SUCCESS = 0.9  # the brax learner's sampled success by the true DFA
+# noisy_learning: MaxSAT's time on 1000 Sapientino traces with 10% label noise, at most
+NOISY_MAXSAT_TIME_S = 30.0
+NOISY_TIMING_TRACES = 1000  # the traces of that timing
+NOISY_SEEDS = 3  # seeds per game the equivalence goals ask for
+NOISY_LEARNER = "maxsat (MDL)"  # the learner the equivalence goals judge (noise rate unknown)
 
 
 def _at_least(limits: dict[str, float]) -> str:
@@ -532,6 +537,20 @@ GOALS: list[tuple[str, str, str]] = [
       for game, limit in PIPELINE_LIMITS_S.items()],
     *[(f"success_{game}", "pipeline", _success_text(game, *limits))
       for game, limits in SUCCESS_GOALS.items()],
+    ("noisy_equivalent_10", "noisy_learning",
+     f"label noise <= 10%: {NOISY_LEARNER}'s DFA equivalent to the true one up to the first "
+     f"acceptance, all 3 games x {NOISY_SEEDS} seeds"),
+    ("noisy_equivalent_20", "noisy_learning",
+     f"label noise 20%: {NOISY_LEARNER}'s DFA equivalent up to the first acceptance on >= 2 "
+     f"games (every seed of them)"),
+    ("noisy_learner_success", "noisy_learning",
+     "learner on the DFA learned at 10% label noise (maxsat): success by the true DFA "
+     f"{_at_least({g: v[1] for g, v in SUCCESS_GOALS.items()})}"),
+    ("noisy_stability", "noisy_learning",
+     "bootstrap stability of equivalent learned DFAs > that of non-equivalent ones"),
+    ("noisy_maxsat_time", "noisy_learning",
+     f"MaxSAT on {NOISY_TIMING_TRACES} Sapientino traces, 10% label noise < "
+     f"{NOISY_MAXSAT_TIME_S:g} s"),
     ("continuous_learner", "continuous",
      f"continuous brax learner >= {CONTINUOUS_SUCCESS:g} success, true DFA (`rbil run "
      "sapientino --learner continuous`)"),
@@ -760,7 +779,73 @@ def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
                  p["success_sampled"] >= CONTINUOUS_SUCCESS, value=p["success_sampled"])]
 
 
+def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
+                       games_needed: int) -> dict[str, Any]:
+    """``games_needed`` games (all, when it is 0) whose every seed's :data:`NOISY_LEARNER`
+    DFA is equivalent up to the first acceptance at every noise level in ``levels``."""
+    rows = [x for x in r.get("rows", []) if x.get("noise") in levels]
+    if not rows:
+        return goal(gid, "not measured yet", None)
+    per_game: dict[str, dict[int, bool]] = {}
+    for x in rows:
+        if x["learner"] == NOISY_LEARNER:
+            seeds = per_game.setdefault(x["game"], {})
+            ok = x.get("status") == "ok" and bool(x.get("equivalent_until_accept"))
+            seeds[x["seed"]] = seeds.get(x["seed"], True) and ok
+    others = {}
+    for x in rows:
+        if x["learner"] != NOISY_LEARNER and x["learner"] in ("maxsat (noise bound)",
+                                                               "edsm_noisy"):
+            n, k = others.get(x["learner"], (0, 0))
+            others[x["learner"]] = (n + 1, k + bool(x.get("equivalent_until_accept")))
+    good = [g for g, seeds in per_game.items() if all(seeds.values())]
+    fig = "; ".join(f"{g} {sum(v.values())}/{len(v)} seeds" for g, v in per_game.items())
+    fig += " (" + ", ".join(f"{lab} {k}/{n} sets" for lab, (n, k) in others.items()) + ")"
+    need = len(per_game) if games_needed == 0 else games_needed
+    complete = len(per_game) == 3 and all(len(v) >= NOISY_SEEDS for v in per_game.values())
+    met: bool | None = len(good) >= need if games_needed else len(good) == len(per_game)
+    if met and not complete:
+        met = None  # not all the seeds / games measured: no claim
+    return goal(gid, fig + ("" if complete else "; not every game has 3 seeds"), met)
+
+
+def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
+    out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
+           _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
+    ls = {x["game"]: x for x in r.get("learner_success") or []}
+    if len(ls) < len(SUCCESS_GOALS):
+        out.append(goal("noisy_learner_success", "not measured yet" if not ls else
+                        ", ".join(f"{g} {x['learner_success']:.3f}" for g, x in ls.items())
+                        + " (not every game)", None))
+    else:
+        out.append(goal("noisy_learner_success",
+                        ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})"
+                                  for g, x in ls.items()) + " (one seed each)",
+                        all(ls[g]["learner_success"] >= v[1] for g, v in SUCCESS_GOALS.items())))
+    st = {t["equivalent"]: t for t in r.get("stability", [])}
+    a, b = st.get(True, {}).get("stability_mean"), st.get(False, {}).get("stability_mean")
+    if a is None or b is None:
+        out.append(goal("noisy_stability", "not measured (one of the groups is empty)", None))
+    else:
+        out.append(goal("noisy_stability",
+                        f"mean {a:.2f} ({st[True]['runs']} equivalent) vs {b:.2f} "
+                        f"({st[False]['runs']} not)", a > b))
+    t = r.get("timing")
+    if not t:
+        out.append(goal("noisy_maxsat_time", "not measured yet", None))
+    else:
+        enough = t["n_traces"] >= NOISY_TIMING_TRACES
+        out.append(goal("noisy_maxsat_time",
+                        f"median {t['median_s']:.2f} s ({min(t['seconds']):.2f}–"
+                        f"{max(t['seconds']):.2f} s, n={len(t['seconds'])}; {t['n_traces']} "
+                        "traces" + ("" if enough else ": too few to judge") + ")",
+                        t["median_s"] < NOISY_MAXSAT_TIME_S if enough else None,
+                        value=t["median_s"]))
+    return out
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
+    "noisy_learning": _goals_noisy,
     "continuous": _goals_continuous,
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,

@@ -53,6 +53,7 @@ OWN_KEYS = {
     "ball_ceiling": {"starts", "n_starts", "n_solvable", "ceiling"},
     "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
+    "noisy_learning": {"rows", "trace_sets", "stability", "timing", "learner_success", "goals"},
     "continuous": {"rows", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
@@ -577,3 +578,45 @@ def test_stored_results_are_strict_json():
 
     for path in sorted(REAL.glob("*.json")):
         json.loads(path.read_text(), parse_constant=refuse)
+
+
+def _noisy_row(game, seed, noise, learner, eq, stability=None):
+    conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9}
+    return {"game": game, "seed": seed, "noise": noise, "learner": learner, "status": "ok",
+            "equivalent_until_accept": eq, "confidence": conf}
+
+
+def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
+    from benchmarks.noisy_learning import merge, stability_table
+
+    games = ("sapientino", "minecraft", "breakout")
+    rows = [_noisy_row(g, s, p, common.NOISY_LEARNER, True, 1.0)
+            for g in games for s in range(3) for p in (0.0, 0.05, 0.1, 0.2)]
+    rows.append(_noisy_row("breakout", 0, 0.2, "edsm_noisy", False, 0.4))
+    r = {"rows": rows, "stability": stability_table(rows), "timing": None,
+         "learner_success": []}
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", r)}
+    assert by["noisy_equivalent_10"]["met"] is True and by["noisy_equivalent_20"]["met"] is True
+    assert by["noisy_stability"]["met"] is True and "1.00" in by["noisy_stability"]["figure"]
+    assert by["noisy_maxsat_time"]["met"] is None
+    assert by["noisy_learner_success"]["met"] is None
+    # one failing seed at 10% fails the first goal; 20% still holds on the other two games
+    rows[0 * 12 + 1 * 4 + 2]["equivalent_until_accept"] = False  # sapientino seed 1, 10%
+    rows[3]["equivalent_until_accept"] = False  # sapientino seed 0, 20%
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", r)}
+    assert by["noisy_equivalent_10"]["met"] is False
+    assert by["noisy_equivalent_20"]["met"] is True
+    assert "sapientino 2/3 seeds" in by["noisy_equivalent_10"]["figure"]
+    # fewer seeds than asked: no claim of success
+    one = {"rows": [x for x in rows if x["seed"] == 0 and x["game"] != "sapientino"]}
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", one)}
+    assert by["noisy_equivalent_10"]["met"] is None
+    assert "not every game has 3 seeds" in by["noisy_equivalent_10"]["figure"]
+    # merging keeps the other (game, seed) pairs' rows and recomputes the stability table
+    new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2)],
+           "trace_sets": [], "learner_success": [], "timing": None, "noise_levels": [0.1]}
+    got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
+    assert len(got["rows"]) == len(rows) - 5 + 1
+    assert {x["game"] for x in got["rows"] if x["seed"] == 0} == set(games)
+    assert got["noise_levels"] == [0.0, 0.1, 0.2]
+    assert sum(t["runs"] for t in got["stability"]) == len(got["rows"])

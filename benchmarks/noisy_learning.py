@@ -1,0 +1,443 @@
+"""Learning the bolt from noisy labels: MaxSAT and noise-tolerant EDSM against the exact learners.
+
+The trace sets are the pipeline's own: for each game and seed, the expert of ``rbil run GAME
+--seed SEED`` (the game's default config: 2000 expert episodes, prefix labelling) and its
+episodes, collected once and cached as JSON (:mod:`benchmarks.noisy_cache`; ``--cache DIR``,
+default ``<results>/cache``). Each label is then flipped with probability ``p`` (0, 5, 10, 20%;
+the pipeline's ``label_noise``, seeded by the run's seed), and every learner learns from the
+same set:
+
+* ``maxsat`` with ``noise=None`` (minimum description length) and with the noise bound
+  ``noise = 1.1 p`` (a user who knows roughly how noisy the labels are), each with a time limit;
+* ``edsm_noisy`` (the noise-tolerant merge test, default tolerance and alpha);
+* the exact learners RPNI, EDSM, SAT and L* (the game's default oracle), which refuse a set with
+  conflicting labels: the table shows what each does (the error, or its states).
+
+A learned DFA is judged as the pipeline judges it: equivalent to the true DFA up to the first
+acceptance (:func:`rbil_jax.automata.dfa.stop_at_accept`) over the symbols the traces and the
+held-out play contain. For the noise-tolerant learners the confidence figures a user can read
+without the true DFA (:func:`rbil_jax.automata.confidence.dfa_confidence`, 3 folds, 5 bootstrap
+resamples, as ``rbil learn`` and the report compute them) are recorded, and the confidence
+table compares bootstrap stability of the equivalent and the non-equivalent DFAs.
+
+The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the whole episodes
+(no prefixes) of the first 1000 expert episodes of seed 0, 10% label noise. With
+``--learner-success``, ``rbil_jax.imitate`` trains the learner on the DFA MaxSAT learns from the
+10%-noise traces of seed 0 (each game, one seed), judged by the true DFA.
+
+    python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
+    python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
+    python -m benchmarks.noisy_learning --learner-success --merge --games breakout --seeds 0
+    python -m benchmarks.noisy_learning --quick               # seed 0 of each game
+    python -m benchmarks.noisy_learning --smoke               # quick budgets, sapientino
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+from benchmarks import noisy_cache
+from benchmarks.common import (
+    LSTAR_MAX_STATES,
+    NOISY_TIMING_TRACES,
+    bench_parser,
+    md_table,
+    pretty_command,
+    results_dir,
+    stored_result,
+    word,
+    write_result,
+)
+
+NAME = "noisy_learning"
+GAMES = ["sapientino", "minecraft", "breakout"]
+NOISE = [0.0, 0.05, 0.1, 0.2]
+NOISE_BOUND_FACTOR = 1.1  # maxsat's noise bound is this times the flip probability
+MAXSAT_BUDGET_S = 30.0  # maxsat's search (returns its best DFA so far after it)
+SAT_MAX_STATES = 30  # the exact SAT learner gives up beyond
+CONFIDENCE = {"folds": 3, "resamples": 5}  # as the pipeline's report
+TIMING_REPEATS = 3
+NOISY_LEARNERS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy")
+
+
+def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(label, algorithm, options)`` of every learner run on a set with flip rate ``p``."""
+    lstar = {"oracle": cfg.oracle, "max_states": LSTAR_MAX_STATES}
+    return [
+        ("maxsat (MDL)", "maxsat", {"time_limit": MAXSAT_BUDGET_S}),
+        ("maxsat (noise bound)", "maxsat",
+         {"noise": round(NOISE_BOUND_FACTOR * p, 4), "time_limit": MAXSAT_BUDGET_S}),
+        ("edsm_noisy", "edsm_noisy", {}),
+        ("rpni", "rpni", {}),
+        ("edsm", "edsm", {}),
+        ("sat", "sat", {"max_states": SAT_MAX_STATES}),
+        (f"lstar ({cfg.oracle})", "lstar", lstar),
+    ]
+
+
+def judge(dfa: Any, true: Any, seen: set[int]) -> dict[str, Any]:
+    """The pipeline's equivalence figures of ``dfa`` against ``true`` on the ``seen`` symbols."""
+    from rbil_jax.automata.dfa import equivalent, stop_at_accept
+
+    eq, cex = equivalent(stop_at_accept(dfa), stop_at_accept(true), symbols=seen)
+    eq_seen, _ = equivalent(dfa, true, symbols=seen)
+    return {"equivalent_until_accept": bool(eq), "equivalent_on_seen_symbols": bool(eq_seen),
+            "counterexample_until_accept": None if cex is None else [sorted(v) for v in cex]}
+
+
+def run_learner(traces: Any, algorithm: str, options: dict[str, Any], true: Any,
+                seen: set[int], with_confidence: bool, seed: int) -> dict[str, Any]:
+    """One learner on one trace set: its states, time, verdict, overruled traces, and
+    (``with_confidence``) its confidence figures; an error is recorded, not raised."""
+    from rbil_jax.automata.confidence import dfa_confidence
+    from rbil_jax.automata.learn import learn_dfa
+
+    t0 = time.perf_counter()
+    try:
+        dfa, info = learn_dfa(traces, algorithm, return_info=True, **options)
+    except (ValueError, RuntimeError) as e:
+        return {"status": f"{type(e).__name__}: {e}"[:160], "time_s": time.perf_counter() - t0}
+    row = {"status": "ok", "time_s": time.perf_counter() - t0, "states": int(dfa.n_states),
+           **judge(dfa, true, seen), "n_overruled": info.get("n_overruled"),
+           "timed_out": info.get("timed_out"), "fallback": info.get("fallback"),
+           "confidence": None}
+    if with_confidence:
+        conf = dfa_confidence(traces, algorithm, seed=seed, **CONFIDENCE, **options)
+        conf["disagreements"] = conf["disagreements"][:3]
+        row["confidence"] = conf
+    return row
+
+
+def trace_sets(entry: dict[str, Any], quick: bool, noise: list[float]):
+    """``(cfg, true DFA, seen symbols, [(p, TraceSet)])``: the cached episodes labelled as the
+    pipeline labels them with ``label_noise = p``."""
+    from rbil_jax.pipeline import stages
+
+    cfg = noisy_cache.config(entry["game"], entry["seed"], quick)
+    _, true = stages.true_task(cfg)
+    ep = noisy_cache.episodes_of(entry)
+    names = tuple(entry["fluents"])
+    sets = []
+    for p in noise:
+        c = noisy_cache.config(entry["game"], entry["seed"], quick, label_noise=p,
+                               algorithm="maxsat")
+        sets.append((p, stages._noisy_traces(c, ep, true, names)))
+    seen = stages.seen_symbols(sets[0][1]) | set(entry["heldout_alphabet"])
+    return cfg, true, seen, sets
+
+
+def run_game(entry: dict[str, Any], quick: bool, noise: list[float],
+             log: Any = print) -> list[dict[str, Any]]:
+    """Every learner on every noise level of one cached (game, seed): the rows."""
+    cfg, true, seen, sets = trace_sets(entry, quick, noise)
+    rows = []
+    for p, traces in sets:
+        summ = traces.summary()
+        for label, alg, opts in learners(cfg, p):
+            row = run_learner(traces, alg, opts, true, seen, label in NOISY_LEARNERS,
+                              entry["seed"])
+            rows.append({"game": entry["game"], "task": entry["task"], "seed": entry["seed"],
+                         "noise": p, "learner": label, "algorithm": alg, "options": opts,
+                         "true_states": int(true.n_states), "n_traces": len(traces),
+                         "n_conflicting": len(traces.conflicting()),
+                         "n_positive": summ["n_positive"], **row})
+            log(_row_line(rows[-1]))
+    return rows
+
+
+def _row_line(r: dict[str, Any]) -> str:
+    c = r.get("confidence") or {}
+    return (f"{r['game']} s{r['seed']} p={r['noise']:.2f} {r['learner']}: "
+            f"{r.get('states', r['status'][:70])} eq={r.get('equivalent_until_accept')} "
+            f"{r['time_s']:.1f}s over={r.get('n_overruled')} stab={c.get('stability')}")
+
+
+def timing(entry: dict[str, Any], repeats: int = TIMING_REPEATS) -> dict[str, Any]:
+    """MaxSAT (MDL) on the whole-episode traces of the first :data:`NOISY_TIMING_TRACES` episodes
+    of ``entry`` (Sapientino, seed 0) with 10% label noise: seconds per repeat."""
+    import numpy as np
+
+    from rbil_jax.automata.learn import learn_dfa
+    from rbil_jax.automata.traces import TraceSet, flip_labels
+    from rbil_jax.pipeline import stages
+
+    cfg = noisy_cache.config(entry["game"], entry["seed"], entry["quick"])
+    _, true = stages.true_task(cfg)
+    ep = noisy_cache.episodes_of({**entry, "symbols": entry["symbols"][:NOISY_TIMING_TRACES]})
+    clean = TraceSet.from_episodes(ep.fluents, true, tuple(entry["fluents"]), prefixes=False,
+                                   drop_empty=True, lengths=ep.lengths, conflicts="keep")
+    traces = flip_labels(clean, 0.1, seed=cfg.seed + 2000)
+    seen = stages.seen_symbols(traces) | set(entry["heldout_alphabet"])
+    times, out = [], {}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        dfa, info = learn_dfa(traces, "maxsat", return_info=True)
+        times.append(time.perf_counter() - t0)
+        out = {"states": int(dfa.n_states), "n_overruled": info["n_overruled"],
+               "timed_out": info["timed_out"], **judge(dfa, true, seen)}
+    return {"game": entry["game"], "seed": entry["seed"], "n_traces": len(traces),
+            "n_distinct": len(set(traces.positive + traces.negative)),
+            "n_positive": len(traces.positive), "noise": 0.1, "seconds": times,
+            "median_s": float(np.median(times)), **out}
+
+
+def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1) -> dict[str, Any]:
+    """``rbil_jax.imitate`` on the cached traces of ``entry`` with ``label_noise = p`` and
+    ``algorithm="maxsat"``: the learner trained on the learned DFA, judged by the true DFA."""
+    from rbil_jax.pipeline.run import imitate
+
+    cfg = noisy_cache.config(entry["game"], entry["seed"], quick, label_noise=p,
+                             algorithm="maxsat", confidence=False)
+    _, _, _, sets = trace_sets(entry, quick, [p])
+    t0 = time.perf_counter()
+    rep = imitate(cfg, traces=sets[0][1], artifacts=False).data
+    d, le = rep["dfa"], rep["learner"]
+    return {"game": entry["game"], "task": entry["task"], "seed": entry["seed"], "noise": p,
+            "states": d["n_states"], "equivalent_until_accept": d["equivalent_until_accept"],
+            "learner_success": le["success_rate"],
+            "learner_success_learned_dfa": le["evaluation"].get("success_rate_learned_dfa"),
+            "learner_env_steps": le["env_steps"],
+            "wall_s": time.perf_counter() - t0}
+
+
+def stability_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Bootstrap stability, cross-validated accuracy and overruled share of the noise-tolerant
+    learners' DFAs, grouped by equivalence with the true DFA (up to the first acceptance)."""
+    out = []
+    for eq in (True, False):
+        group = [r for r in rows if r.get("confidence") and r["equivalent_until_accept"] is eq]
+        stab = [r["confidence"]["stability"] for r in group
+                if r["confidence"]["stability"] is not None]
+        cv = [r["confidence"]["cv_accuracy"] for r in group
+              if r["confidence"]["cv_accuracy"] is not None]
+        out.append({"equivalent": eq, "runs": len(group),
+                    "stability_mean": statistics.fmean(stab) if stab else None,
+                    "stability_min": min(stab) if stab else None,
+                    "stability_max": max(stab) if stab else None,
+                    "share_stability_1": (sum(s == 1.0 for s in stab) / len(stab)) if stab
+                    else None,
+                    "cv_accuracy_mean": statistics.fmean(cv) if cv else None})
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# the run, the tables
+# --------------------------------------------------------------------------------------------
+
+
+def run(quick: bool, smoke: bool, games: list[str] | None = None,
+        seeds: list[int] | None = None, cache: Path | None = None, success: bool = False,
+        timing_on: bool = True, sets_on: bool = True) -> dict[str, Any]:
+    """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
+    timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
+    on the first seed of each game."""
+    games = games or (["sapientino"] if smoke else GAMES)
+    seeds = seeds if seeds is not None else ([0] if quick or smoke else [0, 1, 2])
+    noise = [0.0, 0.1] if smoke else NOISE
+    cache = Path(cache) if cache is not None else results_dir(smoke) / "cache"
+    rows, sets, ls, cmd = [], [], [], pretty_command(_command())
+    for g in games if sets_on else []:
+        for s in seeds:
+            entry = noisy_cache.collected(g, s, quick=smoke, cache=cache)
+            sets.append({k: entry[k] for k in ("game", "seed", "task", "stats", "expert_success",
+                                                "expert_env_steps", "expert_s", "collect_s")}
+                        | {"command": cmd})
+            rows += [r | {"command": cmd} for r in run_game(entry, smoke, noise)]
+    result = {"quick": quick, "smoke": smoke, "noise_levels": noise, "rows": rows,
+              "trace_sets": sets, "stability": stability_table(rows), "timing": None,
+              "learner_success": ls}
+    if timing_on and "sapientino" in games and 0 in seeds:
+        entry = noisy_cache.collected("sapientino", 0, quick=smoke, cache=cache)
+        result["timing"] = timing(entry, 1 if smoke else TIMING_REPEATS) | {"command": cmd}
+    for g in games if success else []:
+        entry = noisy_cache.collected(g, seeds[0], quick=smoke, cache=cache)
+        ls.append(learner_success(entry, smoke) | {"command": cmd})
+        print(ls[-1], flush=True)
+    return result
+
+
+def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
+    """``new`` with the rows, trace sets and learner-success runs of ``old`` whose (game,
+    seed) ``new`` did not run, and ``old``'s timing when ``new`` has none (``--merge``)."""
+    if not old:
+        return new
+    out = dict(new)
+    for key in ("rows", "trace_sets", "learner_success"):
+        done = {(x["game"], x["seed"]) for x in new[key]}
+        keep = [x for x in old.get(key) or [] if (x["game"], x["seed"]) not in done]
+        out[key] = keep + new[key]
+    out["timing"] = new["timing"] or old.get("timing")
+    out["noise_levels"] = sorted({*new["noise_levels"], *old.get("noise_levels", [])})
+    out["stability"] = stability_table(out["rows"])
+    return out
+
+
+def _command() -> str:
+    from benchmarks.common import machine_info
+
+    return machine_info()["command"]
+
+
+def _fmt(x: Any, spec: str = ".2f") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+def _cell(r: dict[str, Any]) -> str:
+    """A learner's cell: ``5 ✓`` (states, equivalent up to acceptance), ``6 ✗``, or why not."""
+    if r["status"] != "ok":
+        s = r["status"]
+        if "labelled both positive and negative" in s:
+            return "refused (conflicts)"
+        if "max_states" in s or "states" in s:
+            return "gave up (> cap)"
+        return s.split(":")[0]
+    mark = "✓" if r["equivalent_until_accept"] else "✗"
+    flag = " (time limit)" if r.get("timed_out") else ""
+    return f"{r['states']} {mark}{flag}"
+
+
+def _main_table(rows: list[dict[str, Any]]) -> str:
+    labels = list(dict.fromkeys(r["learner"] for r in rows))
+    keyed = {(r["game"], r["seed"], r["noise"], r["learner"]): r for r in rows}
+    body = []
+    for g, s, p in dict.fromkeys((r["game"], r["seed"], r["noise"]) for r in rows):
+        first = keyed[g, s, p, labels[0]]
+        body.append([g, s, f"{100 * p:.0f}%", f"{first['n_traces']:,}", first["n_conflicting"],
+                     *[_cell(keyed[g, s, p, lab]) if (g, s, p, lab) in keyed else "—"
+                       for lab in labels]])
+    return md_table(["game", "seed", "noise", "traces", "conflicting", *labels], body)
+
+
+def _noisy_table(rows: list[dict[str, Any]]) -> str:
+    body = []
+    for r in rows:
+        if r["learner"] not in NOISY_LEARNERS:
+            continue
+        c = r.get("confidence") or {}
+        ok = r["status"] == "ok"
+        body.append([r["game"], r["seed"], f"{100 * r['noise']:.0f}%", r["learner"],
+                     r.get("states", r["status"][:40]), r["true_states"],
+                     r.get("equivalent_until_accept", "—") if ok else "—",
+                     f"{r['time_s']:.2f}", r.get("n_overruled", "—"),
+                     _fmt(c.get("stability")), _fmt(c.get("cv_accuracy"), ".4f"),
+                     c.get("n_distinct_dfas", "—")])
+    return md_table(["game", "seed", "noise", "learner", "states", "true", "equivalent",
+                     "learn s", "overruled", "stability", "cv accuracy", "distinct DFAs"], body)
+
+
+def _stability_md(table: list[dict[str, Any]]) -> str:
+    return md_table(
+        ["learned DFA", "runs", "stability mean", "min", "max", "share with stability 1",
+         "cv accuracy mean"],
+        [["equivalent" if t["equivalent"] else "not equivalent", t["runs"],
+          _fmt(t["stability_mean"]), _fmt(t["stability_min"]), _fmt(t["stability_max"]),
+          _fmt(t["share_stability_1"]), _fmt(t["cv_accuracy_mean"], ".4f")] for t in table])
+
+
+def markdown(r: dict[str, Any]) -> str:
+    """The RESULTS.md section."""
+    from benchmarks.common import goal_lines
+
+    rows = r["rows"]
+    sets = r.get("trace_sets", [])
+    lines = [
+        "## Learning the bolt from noisy labels",
+        "",
+        "The pipeline's own trace sets (`rbil run GAME --seed S`'s expert, 2000 episodes, prefix "
+        "labelling), each label flipped with probability p (the pipeline's `label_noise`). A cell "
+        "is the learned DFA's states and ✓ when it is equivalent to the true DFA up to the first "
+        "acceptance (on the symbols the traces and the held-out play contain), ✗ when not; "
+        "\"refused (conflicts)\": the exact learner raises `ValueError` on conflicting labels. "
+        f"maxsat's noise bound is {NOISE_BOUND_FACTOR:g} p; time limit {MAXSAT_BUDGET_S:g} s; SAT "
+        f"capped at {SAT_MAX_STATES} states, L* at {LSTAR_MAX_STATES}.",
+        "",
+        *goal_lines(NAME, r),
+        "",
+        "Trace sets (seeds per game: "
+        + ", ".join(f"{g} {sorted({s['seed'] for s in sets if s['game'] == g})}"
+                    for g in dict.fromkeys(s["game"] for s in sets)) + "):",
+        "",
+        md_table(["game", "task", "seed", "expert success", "positive", "negative",
+                  "distinct positive", "distinct negative"],
+                 [[s["game"], s["task"], s["seed"], _fmt(s["expert_success"], ".3f"),
+                   s["stats"]["n_positive"], s["stats"]["n_negative"],
+                   s["stats"]["n_unique_positive"], s["stats"]["n_unique_negative"]]
+                  for s in sets]),
+        "",
+        "### Every learner on every set",
+        "",
+        _main_table(rows),
+        "",
+        "### The noise-tolerant learners: time, overruled traces, confidence",
+        "",
+        "Confidence figures as the report's (3-fold cross-validated accuracy; stability: the "
+        "share of 5 bootstrap resamples whose learned DFA is equivalent to the full set's).",
+        "",
+        _noisy_table(rows),
+        "",
+        "### Bootstrap stability of equivalent vs non-equivalent DFAs",
+        "",
+        "Over every noise-tolerant run above:",
+        "",
+        _stability_md(r["stability"]),
+    ]
+    t = r.get("timing")
+    if t:
+        lines += ["", "### MaxSAT timing", "",
+                  f"MaxSAT (MDL) on {t['n_traces']} traces ({t['n_distinct']} distinct, "
+                  f"{t['n_positive']} labelled positive) of {t['game']} seed {t['seed']} "
+                  f"(whole episodes of the first {NOISY_TIMING_TRACES} expert episodes, "
+                  f"{100 * t['noise']:.0f}% label noise): "
+                  + ", ".join(f"{x:.2f}" for x in t["seconds"])
+                  + f" s (median {t['median_s']:.2f} s); {t['states']} states, "
+                  f"{t['n_overruled']} overruled, equivalent up to acceptance: "
+                  f"{t['equivalent_until_accept']}."]
+    ls = r.get("learner_success") or []
+    if ls:
+        lines += ["", "### Learner trained on the noisy-learned DFA (one seed each)", "",
+                  md_table(["game", "task", "seed", "noise", "DFA states", "equivalent",
+                            "learner success (true DFA)", "by the learned DFA", "env steps",
+                            "wall s"],
+                           [[x["game"], x["task"], x["seed"], f"{100 * x['noise']:.0f}%",
+                             x["states"], x["equivalent_until_accept"],
+                             _fmt(x["learner_success"], ".3f"),
+                             _fmt(x["learner_success_learned_dfa"], ".3f"),
+                             f"{x['learner_env_steps']:,}", f"{x['wall_s']:.0f}"] for x in ls])]
+    cex = [x for x in rows if x["learner"] == "maxsat (MDL)" and x["status"] == "ok"
+           and not x["equivalent_until_accept"]]
+    if cex:
+        lines += ["", "Shortest words where maxsat (MDL)'s non-equivalent DFAs differ from the "
+                  "true one (up to acceptance):", ""]
+        lines += [f"- {x['game']} seed {x['seed']}, {100 * x['noise']:.0f}%: "
+                  f"{word(x['counterexample_until_accept'])}" for x in cex]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = bench_parser(__doc__, NAME, quick_help="seed 0 of each game",
+                     smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%")
+    p.add_argument("--games", nargs="+", choices=GAMES, default=None)
+    p.add_argument("--seeds", nargs="+", type=int, default=None)
+    p.add_argument("--cache", type=Path, default=None,
+                   help="folder of the cached trace sets (default <results>/cache)")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored rows of the (game, seed) pairs not rerun")
+    p.add_argument("--learner-success", action="store_true",
+                   help="also train the learner on MaxSAT's DFA at 10%% noise (first seed)")
+    p.add_argument("--no-timing", action="store_true", help="skip the timing run")
+    p.add_argument("--no-sets", action="store_true",
+                   help="skip the learners on the noisy sets (timing / learner success only)")
+    a = p.parse_args()
+    result = run(a.quick, a.smoke, a.games, a.seeds, a.cache, a.learner_success,
+                 not a.no_timing, not a.no_sets)
+    if a.merge:  # read at the end: runs of other games may have written meanwhile
+        result = merge(result, stored_result(NAME, a.smoke))
+    write_result(NAME, result, markdown(result), smoke=a.smoke)
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
