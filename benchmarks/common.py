@@ -801,11 +801,14 @@ def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
     good = [g for g, seeds in per_game.items() if all(seeds.values())]
     fig = "; ".join(f"{g} {sum(v.values())}/{len(v)} seeds" for g, v in per_game.items())
     fig += " (" + ", ".join(f"{lab} {k}/{n} sets" for lab, (n, k) in others.items()) + ")"
-    need = len(per_game) if games_needed == 0 else games_needed
     complete = len(per_game) == 3 and all(len(v) >= NOISY_SEEDS for v in per_game.values())
-    met: bool | None = len(good) >= need if games_needed else len(good) == len(per_game)
-    if met and not complete:
-        met = None  # not all the seeds / games measured: no claim
+    need = games_needed or 3
+    failed = len(per_game) - len(good)  # games with a failing seed: final
+    met: bool | None = None  # not all the seeds / games measured: no claim of success
+    if 3 - failed < need:
+        met = False
+    elif complete:
+        met = True
     return goal(gid, fig + ("" if complete else "; not every game has 3 seeds"), met)
 
 

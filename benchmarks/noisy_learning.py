@@ -230,13 +230,14 @@ def stability_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def run(quick: bool, smoke: bool, games: list[str] | None = None,
         seeds: list[int] | None = None, cache: Path | None = None, success: bool = False,
-        timing_on: bool = True, sets_on: bool = True) -> dict[str, Any]:
+        timing_on: bool = True, sets_on: bool = True,
+        noise: list[float] | None = None) -> dict[str, Any]:
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
     on the first seed of each game."""
     games = games or (["sapientino"] if smoke else GAMES)
     seeds = seeds if seeds is not None else ([0] if quick or smoke else [0, 1, 2])
-    noise = [0.0, 0.1] if smoke else NOISE
+    noise = noise or ([0.0, 0.1] if smoke else NOISE)
     cache = Path(cache) if cache is not None else results_dir(smoke) / "cache"
     rows, sets, ls, cmd = [], [], [], pretty_command(_command())
     for g in games if sets_on else []:
@@ -261,13 +262,15 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
 
 def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
     """``new`` with the rows, trace sets and learner-success runs of ``old`` whose (game,
-    seed) ``new`` did not run, and ``old``'s timing when ``new`` has none (``--merge``)."""
+    seed, noise level) ``new`` did not run, and ``old``'s timing when ``new`` has none
+    (``--merge``)."""
     if not old:
         return new
     out = dict(new)
     for key in ("rows", "trace_sets", "learner_success"):
-        done = {(x["game"], x["seed"]) for x in new[key]}
-        keep = [x for x in old.get(key) or [] if (x["game"], x["seed"]) not in done]
+        done = {(x["game"], x["seed"], x.get("noise")) for x in new[key]}
+        keep = [x for x in old.get(key) or []
+                if (x["game"], x["seed"], x.get("noise")) not in done]
         out[key] = keep + new[key]
     out["timing"] = new["timing"] or old.get("timing")
     out["noise_levels"] = sorted({*new["noise_levels"], *old.get("noise_levels", [])})
@@ -416,6 +419,14 @@ def markdown(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _load(path: Path) -> dict[str, Any]:
+    """A stored result, without what :func:`benchmarks.common.write_result` adds."""
+    from rbil_jax.io import read_json
+
+    data = read_json(path)
+    return {k: v for k, v in data.items() if k not in ("name", "machine", "mode", "goals")}
+
+
 def main() -> None:
     p = bench_parser(__doc__, NAME, quick_help="seed 0 of each game",
                      smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%")
@@ -430,9 +441,21 @@ def main() -> None:
     p.add_argument("--no-timing", action="store_true", help="skip the timing run")
     p.add_argument("--no-sets", action="store_true",
                    help="skip the learners on the noisy sets (timing / learner success only)")
+    p.add_argument("--noise", nargs="+", type=float, default=None,
+                   help=f"the label noise levels (default {NOISE})")
+    p.add_argument("--combine", nargs="+", type=Path, default=None, metavar="JSON",
+                   help="only merge these results (e.g. of parallel runs into other folders, "
+                        "later ones winning) into the stored one, and write it")
     a = p.parse_args()
+    if a.combine:
+        result = stored_result(NAME, a.smoke)
+        for path in a.combine:
+            result = merge(_load(path), result)
+        write_result(NAME, result, markdown(result), smoke=a.smoke)
+        print(markdown(result))
+        return
     result = run(a.quick, a.smoke, a.games, a.seeds, a.cache, a.learner_success,
-                 not a.no_timing, not a.no_sets)
+                 not a.no_timing, not a.no_sets, a.noise)
     if a.merge:  # read at the end: runs of other games may have written meanwhile
         result = merge(result, stored_result(NAME, a.smoke))
     write_result(NAME, result, markdown(result), smoke=a.smoke)

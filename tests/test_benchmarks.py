@@ -612,11 +612,37 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     by = {g["id"]: g for g in common.goals_for("noisy_learning", one)}
     assert by["noisy_equivalent_10"]["met"] is None
     assert "not every game has 3 seeds" in by["noisy_equivalent_10"]["figure"]
-    # merging keeps the other (game, seed) pairs' rows and recomputes the stability table
+    # ... but a failure that no further seed can mend is final
+    fail = [x | {"equivalent_until_accept": False} if x["game"] == "breakout" else x
+            for x in one["rows"]]
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": fail})}
+    assert by["noisy_equivalent_10"]["met"] is False
+    assert by["noisy_equivalent_20"]["met"] is None  # sapientino and minecraft may still hold
+    # merging replaces the rows of the (game, seed, noise) run again, keeps the others and
+    # recomputes the stability table
     new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2)],
            "trace_sets": [], "learner_success": [], "timing": None, "noise_levels": [0.1]}
     got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
-    assert len(got["rows"]) == len(rows) - 5 + 1
-    assert {x["game"] for x in got["rows"] if x["seed"] == 0} == set(games)
+    assert len(got["rows"]) == len(rows)  # breakout seed 0 at 10%: one row for one
+    assert [x["learner"] for x in got["rows"] if (x["game"], x["seed"], x["noise"])
+            == ("breakout", 0, 0.1)] == ["edsm_noisy"]
+    assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
+                == ("breakout", 0, 0.2)]) == 2
     assert got["noise_levels"] == [0.0, 0.1, 0.2]
     assert sum(t["runs"] for t in got["stability"]) == len(got["rows"])
+
+
+def test_noisy_cache_round_trips_the_episodes():
+    """The cached symbols give back the episodes' fluents up to each length (False after)."""
+    import numpy as np
+
+    from benchmarks.noisy_cache import _symbols, episodes_of
+
+    rng = np.random.default_rng(0)
+    fluents = rng.random((6, 9, 3)) < 0.4
+    lengths = np.array([0, 1, 9, 4, 5, 2], np.int32)
+    for i, n in enumerate(lengths):
+        fluents[i, n:] = False
+    ep = episodes_of({"symbols": _symbols(fluents, lengths), "fluents": ["a", "b", "c"]})
+    assert ep.lengths.tolist() == lengths.tolist()
+    assert np.array_equal(ep.fluents, fluents[:, : lengths.max()])
