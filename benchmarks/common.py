@@ -816,15 +816,13 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
            _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
     ls = {x["game"]: x for x in r.get("learner_success") or []}
-    if len(ls) < len(SUCCESS_GOALS):
-        out.append(goal("noisy_learner_success", "not measured yet" if not ls else
-                        ", ".join(f"{g} {x['learner_success']:.3f}" for g, x in ls.items())
-                        + " (not every game)", None))
-    else:
-        out.append(goal("noisy_learner_success",
-                        ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})"
-                                  for g, x in ls.items()) + " (one seed each)",
-                        all(ls[g]["learner_success"] >= v[1] for g, v in SUCCESS_GOALS.items())))
+    ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
+    fig = ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})" for g, x in ls.items())
+    missing = [g for g in SUCCESS_GOALS if g not in ls]
+    out.append(goal("noisy_learner_success",
+                    (fig or "not measured yet") + " (one seed each)"
+                    + (f"; not measured: {', '.join(missing)}" if ls and missing else ""),
+                    False if not all(ok) else (None if missing else True)))
     st = {t["equivalent"]: t for t in r.get("stability", [])}
     a, b = st.get(True, {}).get("stability_mean"), st.get(False, {}).get("stability_mean")
     if a is None or b is None:

@@ -600,6 +600,13 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     assert by["noisy_stability"]["met"] is True and "1.00" in by["noisy_stability"]["figure"]
     assert by["noisy_maxsat_time"]["met"] is None
     assert by["noisy_learner_success"]["met"] is None
+    ls = [{"game": "sapientino", "seed": 0, "learner_success": 0.99},
+          {"game": "breakout", "seed": 0, "learner_success": 0.5}]
+    got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls})}
+    assert got["noisy_learner_success"]["met"] is False  # breakout below 0.9: final
+    got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
+    assert got["noisy_learner_success"]["met"] is None and "not measured: minecraft" in got[
+        "noisy_learner_success"]["figure"]
     # one failing seed at 10% fails the first goal; 20% still holds on the other two games
     rows[0 * 12 + 1 * 4 + 2]["equivalent_until_accept"] = False  # sapientino seed 1, 10%
     rows[3]["equivalent_until_accept"] = False  # sapientino seed 0, 20%
