@@ -828,9 +828,15 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     if a is None or b is None:
         out.append(goal("noisy_stability", "not measured (one of the groups is empty)", None))
     else:
+        seeds: dict[str, set] = {}
+        for x in r.get("rows", []):
+            seeds.setdefault(x["game"], set()).add(x["seed"])
+        complete = len(seeds) == 3 and all(len(v) >= NOISY_SEEDS for v in seeds.values())
         out.append(goal("noisy_stability",
                         f"mean {a:.2f} ({st[True]['runs']} equivalent) vs {b:.2f} "
-                        f"({st[False]['runs']} not)", a > b))
+                        f"({st[False]['runs']} not)"
+                        + ("" if complete else "; not every game has 3 seeds"),
+                        a > b if complete else None))
     t = r.get("timing")
     if not t:
         out.append(goal("noisy_maxsat_time", "not measured yet", None))

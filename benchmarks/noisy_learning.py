@@ -302,9 +302,14 @@ def _cell(r: dict[str, Any]) -> str:
     return f"{r['states']} {mark}{flag}"
 
 
+def _column(label: str) -> str:
+    """The main table's column of a learner: one L* column whatever the game's oracle."""
+    return "lstar (the game's oracle)" if label.startswith("lstar") else label
+
+
 def _main_table(rows: list[dict[str, Any]]) -> str:
-    labels = list(dict.fromkeys(r["learner"] for r in rows))
-    keyed = {(r["game"], r["seed"], r["noise"], r["learner"]): r for r in rows}
+    labels = list(dict.fromkeys(_column(r["learner"]) for r in rows))
+    keyed = {(r["game"], r["seed"], r["noise"], _column(r["learner"])): r for r in rows}
     body = []
     for g, s, p in dict.fromkeys((r["game"], r["seed"], r["noise"]) for r in rows):
         first = keyed[g, s, p, labels[0]]
