@@ -35,6 +35,7 @@ The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the wh
 from __future__ import annotations
 
 import statistics
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ from benchmarks import noisy_cache
 from benchmarks.common import (
     LSTAR_MAX_STATES,
     NOISY_TIMING_TRACES,
+    REDACTED,
     bench_parser,
     md_table,
     pretty_command,
@@ -360,7 +362,9 @@ def markdown(r: dict[str, Any]) -> str:
         "acceptance (on the symbols the traces and the held-out play contain), ✗ when not; "
         "\"refused (conflicts)\": the exact learner raises `ValueError` on conflicting labels. "
         f"maxsat's noise bound is {NOISE_BOUND_FACTOR:g} p; time limit {MAXSAT_BUDGET_S:g} s; SAT "
-        f"capped at {SAT_MAX_STATES} states, L* at {LSTAR_MAX_STATES}.",
+        f"capped at {SAT_MAX_STATES} states, L* at {LSTAR_MAX_STATES}. \"(time limit)\": the "
+        "search stopped at its limit and returned its best DFA so far, so such a cell depends "
+        "on the machine's load when it ran (each row's command is in the JSON).",
         "",
         *goal_lines(NAME, r),
         "",
@@ -456,6 +460,8 @@ def main() -> None:
         result = stored_result(NAME, a.smoke)
         for path in a.combine:
             result = merge(_load(path), result)
+        # the recorded command names no machine's folders (each row keeps its run's command)
+        sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
         write_result(NAME, result, markdown(result), smoke=a.smoke)
         print(markdown(result))
         return
