@@ -491,6 +491,11 @@ ORIGINAL_BUDGETS = {"sapientino": (75_000, 75_000), "minecraft": (30_000, 100_00
 CRAFT_MEDIAN_TARGET = 0.99
 CRAFT_HIS_CRM_STEPS = 940_000
 CRAFT_SPEEDUP_MIN = 100.0
+# noisy_learning: MaxSAT's time on 1000 Sapientino traces with 10% label noise, at most
+NOISY_MAXSAT_TIME_S = 30.0
+NOISY_TIMING_TRACES = 1000  # the traces of that timing
+NOISY_SEEDS = 3  # seeds per game the equivalence goals ask for
+NOISY_LEARNER = "maxsat (MDL)"  # the learner the equivalence goals judge (noise rate unknown)
 
 
 def _at_least(limits: dict[str, float]) -> str:
@@ -559,6 +564,20 @@ GOALS: list[tuple[str, str, str]] = [
     *[(f"third_party_{game}", "third_party",
        f"`rbil run {game}` learner >= {limit:g} success, true DFA (third-party env)")
       for game, limit in THIRD_PARTY_SUCCESS.items()],
+    ("noisy_equivalent_10", "noisy_learning",
+     f"label noise <= 10%: {NOISY_LEARNER}'s DFA equivalent to the true one up to the first "
+     f"acceptance, all 3 games x {NOISY_SEEDS} seeds"),
+    ("noisy_equivalent_20", "noisy_learning",
+     f"label noise 20%: {NOISY_LEARNER}'s DFA equivalent up to the first acceptance on >= 2 "
+     f"games (every seed of them)"),
+    ("noisy_learner_success", "noisy_learning",
+     "learner on the DFA learned at 10% label noise (maxsat): success by the true DFA "
+     f"{_at_least({g: v[1] for g, v in SUCCESS_GOALS.items()})}"),
+    ("noisy_stability", "noisy_learning",
+     "bootstrap stability of equivalent learned DFAs > that of non-equivalent ones"),
+    ("noisy_maxsat_time", "noisy_learning",
+     f"MaxSAT on {NOISY_TIMING_TRACES} Sapientino traces, 10% label noise < "
+     f"{NOISY_MAXSAT_TIME_S:g} s"),
     ("continuous_learner", "continuous",
      f"continuous brax learner >= {CONTINUOUS_SUCCESS:g} success, true DFA (`rbil run "
      "sapientino --learner continuous`)"),
@@ -866,10 +885,83 @@ def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
+                       games_needed: int) -> dict[str, Any]:
+    """``games_needed`` games (all, when it is 0) whose every seed's :data:`NOISY_LEARNER`
+    DFA is equivalent up to the first acceptance at every noise level in ``levels``."""
+    rows = [x for x in r.get("rows", []) if x.get("noise") in levels]
+    if not rows:
+        return goal(gid, "not measured yet", None)
+    per_game: dict[str, dict[int, bool]] = {}
+    for x in rows:
+        if x["learner"] == NOISY_LEARNER:
+            seeds = per_game.setdefault(x["game"], {})
+            ok = x.get("status") == "ok" and bool(x.get("equivalent_until_accept"))
+            seeds[x["seed"]] = seeds.get(x["seed"], True) and ok
+    others = {}
+    for x in rows:
+        if x["learner"] != NOISY_LEARNER and x["learner"] in ("maxsat (noise bound)",
+                                                               "edsm_noisy"):
+            n, k = others.get(x["learner"], (0, 0))
+            others[x["learner"]] = (n + 1, k + bool(x.get("equivalent_until_accept")))
+    good = [g for g, seeds in per_game.items() if all(seeds.values())]
+    fig = "; ".join(f"{g} {sum(v.values())}/{len(v)} seeds" for g, v in per_game.items())
+    fig += " (" + ", ".join(f"{lab} {k}/{n} sets" for lab, (n, k) in others.items()) + ")"
+    complete = len(per_game) == 3 and all(len(v) >= NOISY_SEEDS for v in per_game.values())
+    need = games_needed or 3
+    failed = len(per_game) - len(good)  # games with a failing seed: final
+    met: bool | None = None  # not all the seeds / games measured: no claim of success
+    if 3 - failed < need:
+        met = False
+    elif complete:
+        met = True
+    return goal(gid, fig + ("" if complete else "; not every game has 3 seeds"), met)
+
+
+def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
+    out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
+           _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
+    ls = {x["game"]: x for x in r.get("learner_success") or []}
+    ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
+    fig = ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})" for g, x in ls.items())
+    missing = [g for g in SUCCESS_GOALS if g not in ls]
+    out.append(goal("noisy_learner_success",
+                    (fig or "not measured yet") + " (one seed each)"
+                    + (f"; not measured: {', '.join(missing)}" if ls and missing else ""),
+                    False if not all(ok) else (None if missing else True)))
+    st = {t["equivalent"]: t for t in r.get("stability", [])}
+    a, b = st.get(True, {}).get("stability_mean"), st.get(False, {}).get("stability_mean")
+    if a is None or b is None:
+        out.append(goal("noisy_stability", "not measured (one of the groups is empty)", None))
+    else:
+        seeds: dict[str, set] = {}
+        for x in r.get("rows", []):
+            seeds.setdefault(x["game"], set()).add(x["seed"])
+        complete = len(seeds) == 3 and all(len(v) >= NOISY_SEEDS for v in seeds.values())
+        out.append(goal("noisy_stability",
+                        f"mean {a:.2f} ({st[True]['runs']} equivalent) vs {b:.2f} "
+                        f"({st[False]['runs']} not)"
+                        + ("" if complete else "; not every game has 3 seeds"),
+                        a > b if complete else None))
+    t = r.get("timing")
+    if not t:
+        out.append(goal("noisy_maxsat_time", "not measured yet", None))
+    else:
+        enough = t["n_traces"] >= NOISY_TIMING_TRACES
+        out.append(goal("noisy_maxsat_time",
+                        f"median {t['median_s']:.2f} s ({min(t['seconds']):.2f}–"
+                        f"{max(t['seconds']):.2f} s, n={len(t['seconds'])}; {t['n_traces']} "
+                        "traces" + ("" if enough else ": too few to judge") + ")",
+                        t["median_s"] < NOISY_MAXSAT_TIME_S if enough else None,
+                        value=t["median_s"]))
+    return out
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "third_party": _goals_third_party,
     "craft_crm": _goals_craft,
     "sample_efficiency": _goals_sample,
+    "noisy_learning": _goals_noisy,
     "continuous": _goals_continuous,
     "ltlf_compile": _goals_ltlf,
     "dfa_learning": _goals_dfa,

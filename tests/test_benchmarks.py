@@ -59,6 +59,7 @@ OWN_KEYS = {
     "ball_ceiling": {"starts", "n_starts", "n_solvable", "ceiling"},
     "ball_seeds": {"env", "seeds", "configs"},
     "pipeline": {"games", "runs", "goals"},
+    "noisy_learning": {"rows", "trace_sets", "stability", "timing", "learner_success", "goals"},
     "continuous": {"rows", "goals"},
     "third_party": {"runs", "throughput"},
     "kill_resume": {"kills", "tally", "missed", "segments_s", "chains", "problems"},
@@ -630,3 +631,78 @@ def test_third_party_markdown_renders_the_stored_runs():
     for r in data["runs"]:
         assert f"| {r['game']} / {r['task']} (seed {r['seed']}) |" in md
     assert "not measured" in third_party.markdown({**data, "throughput": None})
+
+
+def _noisy_row(game, seed, noise, learner, eq, stability=None):
+    conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9}
+    return {"game": game, "seed": seed, "noise": noise, "learner": learner, "status": "ok",
+            "equivalent_until_accept": eq, "confidence": conf}
+
+
+def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
+    from benchmarks.noisy_learning import merge, stability_table
+
+    games = ("sapientino", "minecraft", "breakout")
+    rows = [_noisy_row(g, s, p, common.NOISY_LEARNER, True, 1.0)
+            for g in games for s in range(3) for p in (0.0, 0.05, 0.1, 0.2)]
+    rows.append(_noisy_row("breakout", 0, 0.2, "edsm_noisy", False, 0.4))
+    r = {"rows": rows, "stability": stability_table(rows), "timing": None,
+         "learner_success": []}
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", r)}
+    assert by["noisy_equivalent_10"]["met"] is True and by["noisy_equivalent_20"]["met"] is True
+    assert by["noisy_stability"]["met"] is True and "1.00" in by["noisy_stability"]["figure"]
+    assert by["noisy_maxsat_time"]["met"] is None
+    assert by["noisy_learner_success"]["met"] is None
+    ls = [{"game": "sapientino", "seed": 0, "learner_success": 0.99},
+          {"game": "breakout", "seed": 0, "learner_success": 0.5}]
+    got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls})}
+    assert got["noisy_learner_success"]["met"] is False  # breakout below 0.9: final
+    got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
+    assert got["noisy_learner_success"]["met"] is None and "not measured: minecraft" in got[
+        "noisy_learner_success"]["figure"]
+    # one failing seed at 10% fails the first goal; 20% still holds on the other two games
+    rows[0 * 12 + 1 * 4 + 2]["equivalent_until_accept"] = False  # sapientino seed 1, 10%
+    rows[3]["equivalent_until_accept"] = False  # sapientino seed 0, 20%
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", r)}
+    assert by["noisy_equivalent_10"]["met"] is False
+    assert by["noisy_equivalent_20"]["met"] is True
+    assert "sapientino 2/3 seeds" in by["noisy_equivalent_10"]["figure"]
+    # fewer seeds than asked: no claim of success
+    one = {"rows": [x for x in rows if x["seed"] == 0 and x["game"] != "sapientino"]}
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", one)}
+    assert by["noisy_equivalent_10"]["met"] is None
+    assert "not every game has 3 seeds" in by["noisy_equivalent_10"]["figure"]
+    # ... but a failure that no further seed can mend is final
+    fail = [x | {"equivalent_until_accept": False} if x["game"] == "breakout" else x
+            for x in one["rows"]]
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": fail})}
+    assert by["noisy_equivalent_10"]["met"] is False
+    assert by["noisy_equivalent_20"]["met"] is None  # sapientino and minecraft may still hold
+    # merging replaces the rows of the (game, seed, noise) run again, keeps the others and
+    # recomputes the stability table
+    new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2)],
+           "trace_sets": [], "learner_success": [], "timing": None, "noise_levels": [0.1]}
+    got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
+    assert len(got["rows"]) == len(rows)  # breakout seed 0 at 10%: one row for one
+    assert [x["learner"] for x in got["rows"] if (x["game"], x["seed"], x["noise"])
+            == ("breakout", 0, 0.1)] == ["edsm_noisy"]
+    assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
+                == ("breakout", 0, 0.2)]) == 2
+    assert got["noise_levels"] == [0.0, 0.1, 0.2]
+    assert sum(t["runs"] for t in got["stability"]) == len(got["rows"])
+
+
+def test_noisy_cache_round_trips_the_episodes():
+    """The cached symbols give back the episodes' fluents up to each length (False after)."""
+    import numpy as np
+
+    from benchmarks.noisy_cache import _symbols, episodes_of
+
+    rng = np.random.default_rng(0)
+    fluents = rng.random((6, 9, 3)) < 0.4
+    lengths = np.array([0, 1, 9, 4, 5, 2], np.int32)
+    for i, n in enumerate(lengths):
+        fluents[i, n:] = False
+    ep = episodes_of({"symbols": _symbols(fluents, lengths), "fluents": ["a", "b", "c"]})
+    assert ep.lengths.tolist() == lengths.tolist()
+    assert np.array_equal(ep.fluents, fluents[:, : lengths.max()])
