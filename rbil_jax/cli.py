@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 
 class UsageError(Exception):
@@ -257,11 +258,22 @@ def _print_confidence(conf: dict, fluents: Sequence[str]) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``rbil`` parser: one subparser per subcommand, each built by its own function."""
     p = argparse.ArgumentParser(
         prog="rbil",
         description="Imitation learning over heterogeneous agents with restraining bolts.",
     )
     sub = p.add_subparsers(dest="command", required=True)
+    _add_run(sub)
+    _add_sweep(sub)
+    _add_learn(sub)
+    _add_compile(sub)
+    _add_show(sub)
+    return p
+
+
+def _add_run(sub: Any) -> None:
+    """``rbil run``'s options."""
     from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
     from rbil_jax.learners.registry import ALGOS
     from rbil_jax.pipeline.config import (
@@ -335,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print nothing but errors and the final 'wrote' line")
     r.set_defaults(func=cmd_run)
 
+
+def _add_sweep(sub: Any) -> None:
+    """``rbil sweep``'s options."""
     w = sub.add_parser("sweep", help="a grid of (task, seed) pipeline runs of one game, "
                        "resumable, split over jax.distributed processes; one table")
     w.add_argument("game", help="a registered game (or one that --import registers)")
@@ -364,6 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("-q", "--quiet", action="store_true", help="no progress lines, no table")
     w.set_defaults(func=cmd_sweep)
 
+
+def _add_learn(sub: Any) -> None:
+    """``rbil learn``'s options."""
+    from rbil_jax.automata.learn import ALGORITHMS, ORACLES, PASSIVE
+
     le = sub.add_parser("learn", help="learn a DFA from a TraceSet JSON file")
     le.add_argument("traces")
     le.add_argument("--algorithm", choices=ALGORITHMS, default="rpni")
@@ -378,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="skip the confidence figures (cross-validation, bootstrap)")
     le.set_defaults(func=cmd_learn)
 
+
+def _add_compile(sub: Any) -> None:
+    """``rbil compile``'s options."""
     c = sub.add_parser("compile", help="compile an LTLf/LDLf formula to a minimal DFA")
     c.add_argument("formula")
     c.add_argument("--fluents", required=True, help="comma-separated fluent names, in bit order")
@@ -388,11 +411,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a trace to test, steps separated by ',' and fluents by '+', e.g. 'a,,b+c'")
     c.set_defaults(func=cmd_compile)
 
+
+def _add_show(sub: Any) -> None:
+    """``rbil show``'s options."""
     s = sub.add_parser("show", help="print a DFA JSON file")
     s.add_argument("dfa")
     s.add_argument("--dot", action="store_true", help="also print its DOT text")
     s.set_defaults(func=cmd_show)
-    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
