@@ -2,14 +2,28 @@
 subprocesses tests start, so a program compiled by one test loads from disk in the next (the
 tests' quick pipeline runs compile the same PPO programs many times). ``RBIL_TEST_JAX_CACHE``
 names the folder (default: ``rbil_jax_test_cache`` in the system's temporary folder); ``off``
-disables it."""
+disables it.
+
+The session also asks XLA for its cheapest CPU code generation (``benchmarks.common
+.SMOKE_XLA_FLAGS``: no backend optimisation, no expensive LLVM passes), for the tests and the
+subprocesses they start: the suite's cost is compiling, not running, and this about halves a
+compile. ``RBIL_TEST_FAST_XLA=0`` keeps XLA's defaults."""
 
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+from pathlib import Path
 
-import jax
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ is not installed
+from benchmarks.common import SMOKE_XLA_FLAGS  # noqa: E402 - stdlib only, no jax
+
+if os.environ.get("RBIL_TEST_FAST_XLA", "1") != "0" and SMOKE_XLA_FLAGS not in os.environ.get(
+        "XLA_FLAGS", ""):  # before jax starts its backend
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {SMOKE_XLA_FLAGS}".strip()
+
+import jax  # noqa: E402
 
 _CACHE = os.environ.get("RBIL_TEST_JAX_CACHE",
                         os.path.join(tempfile.gettempdir(), "rbil_jax_test_cache"))
