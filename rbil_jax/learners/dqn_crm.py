@@ -34,12 +34,13 @@ from flax.training.train_state import TrainState
 from rbil_jax.bolt import BoltTables, dfa_one_hot, dfa_size, dfa_states, fluent_bits
 from rbil_jax.envs.base import one_hot_index
 from rbil_jax.learners import tabular as T
+from rbil_jax.learners.budget import StepBudget
 from rbil_jax.learners.ppo import Trainer
 from rbil_jax.learners.q_crm import counterfactual
 
 
 @dataclasses.dataclass(frozen=True)
-class DQNCRMConfig:
+class DQNCRMConfig(StepBudget):
     """DQN + CRM hyper-parameters (frozen; validated on construction).
 
     One update is ``num_steps`` vectorised steps of ``num_envs`` envs, each followed by one
@@ -82,22 +83,6 @@ class DQNCRMConfig:
         if not (np.isfinite(self.max_grad_norm) and self.max_grad_norm > 0):
             raise ValueError(f"max_grad_norm must be positive, got {self.max_grad_norm}")
 
-    @property
-    def batch(self) -> int:
-        """Env steps per update."""
-        return self.num_envs * self.num_steps
-
-    @property
-    def num_updates(self) -> int:
-        return self.total_timesteps // self.batch
-
-    @property
-    def env_steps(self) -> int:
-        """Env steps a run simulates: :attr:`num_updates` updates of :attr:`batch`."""
-        return self.num_updates * self.batch
-
-    def replace(self, **changes: Any) -> DQNCRMConfig:
-        return dataclasses.replace(self, **changes)
 
 
 Config = DQNCRMConfig
@@ -260,7 +245,7 @@ def _update(setup: _Setup):
                                      (d, keys, jax.random.split(k_train, config.num_steps)))
         params_ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(p))
                                        for p in jax.tree.leaves(runner.train_state.params)]))
-        metrics = {**T.episode_metrics(steps), "env_steps": config.batch * (runner.update + 1),
+        metrics = {**T.episode_metrics(steps), "env_steps": config.batch_size * (runner.update + 1),
                    "epsilon": steps["eps"].mean(), "loss": steps["loss"].mean(),
                    "nonfinite": jnp.logical_not(params_ok)}
         return runner.replace(key=key, update=runner.update + 1), metrics

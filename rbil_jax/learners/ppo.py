@@ -36,6 +36,7 @@ from flax.training.train_state import TrainState
 
 from rbil_jax import prng
 from rbil_jax.envs.wrappers import LogWrapper
+from rbil_jax.learners.budget import StepBudget
 from rbil_jax.learners.networks import ActorCritic, Network, make_network
 from rbil_jax.learners.novelty import Novelty, NoveltyBonus
 
@@ -78,7 +79,7 @@ class Polish:
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(StepBudget):
     """PPO hyper-parameters (frozen; validated on construction).
 
     The first thirteen are PureJaxRL's. ``total_timesteps`` is rounded down to whole updates of
@@ -144,30 +145,18 @@ class PPOConfig:
                 raise ValueError(f"{name} must be a {kind.__name__}"
                                  f"{'' if name == 'network' else ' or None'}, got {v!r}")
 
-    @property
-    def batch_size(self) -> int:
-        return self.num_envs * self.num_steps
 
     @property
     def minibatch_size(self) -> int:
         return self.batch_size // self.num_minibatches
 
-    @property
-    def num_updates(self) -> int:
-        return self.total_timesteps // self.batch_size
 
     @property
     def polish_updates(self) -> int:
         """Updates of the polishing phase (0 without one)."""
         return 0 if self.polish is None else self.polish.updates(self.num_updates)
 
-    @property
-    def env_steps(self) -> int:
-        """Env steps a run simulates: :attr:`num_updates` updates of :attr:`batch_size`."""
-        return self.num_updates * self.batch_size
 
-    def replace(self, **changes: Any) -> PPOConfig:
-        return dataclasses.replace(self, **changes)
 
 
 def _check_ranges(c: PPOConfig) -> None:

@@ -48,11 +48,12 @@ from rbil_jax.bolt import (
     fluent_bits,
 )
 from rbil_jax.learners import tabular as T
+from rbil_jax.learners.budget import StepBudget
 from rbil_jax.learners.ppo import Trainer
 
 
 @dataclasses.dataclass(frozen=True)
-class QCRMConfig:
+class QCRMConfig(StepBudget):
     """Q-learning + CRM hyper-parameters (frozen; validated on construction).
 
     ``total_timesteps`` is rounded down to whole updates of ``num_envs * num_steps`` env steps.
@@ -81,21 +82,9 @@ class QCRMConfig:
         T.check_sizes(self)
         T.check_exploration(self)
 
-    @property
-    def batch_size(self) -> int:
-        return self.num_envs * self.num_steps
 
-    @property
-    def num_updates(self) -> int:
-        return self.total_timesteps // self.batch_size
 
-    @property
-    def env_steps(self) -> int:
-        """Env steps a run simulates: :attr:`num_updates` updates of :attr:`batch_size`."""
-        return self.num_updates * self.batch_size
 
-    def replace(self, **changes: Any) -> QCRMConfig:
-        return dataclasses.replace(self, **changes)
 
 
 Config = QCRMConfig

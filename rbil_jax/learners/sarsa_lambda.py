@@ -36,11 +36,12 @@ import numpy as np
 from flax import struct
 
 from rbil_jax.learners import tabular as T
+from rbil_jax.learners.budget import StepBudget
 from rbil_jax.learners.ppo import Trainer
 
 
 @dataclasses.dataclass(frozen=True)
-class SarsaLambdaConfig:
+class SarsaLambdaConfig(StepBudget):
     """Sarsa(lambda) hyper-parameters (frozen; validated on construction).
 
     ``total_timesteps`` is rounded down to whole updates of ``num_envs * num_steps`` env steps.
@@ -79,21 +80,9 @@ class SarsaLambdaConfig:
         if not (np.isfinite(self.trace_cutoff) and self.trace_cutoff >= 0):
             raise ValueError(f"trace_cutoff must be >= 0, got {self.trace_cutoff}")
 
-    @property
-    def batch_size(self) -> int:
-        return self.num_envs * self.num_steps
 
-    @property
-    def num_updates(self) -> int:
-        return self.total_timesteps // self.batch_size
 
-    @property
-    def env_steps(self) -> int:
-        """Env steps a run simulates: :attr:`num_updates` updates of :attr:`batch_size`."""
-        return self.num_updates * self.batch_size
 
-    def replace(self, **changes: Any) -> SarsaLambdaConfig:
-        return dataclasses.replace(self, **changes)
 
 
 Config = SarsaLambdaConfig
