@@ -315,8 +315,12 @@ def bolt_markdown(b: dict) -> str:
 
 
 def markdown(result: dict, machine: dict) -> str:
+    # an env none of whose episodes ends in the rollout (and whose reward is constant without a
+    # bolt, e.g. craft before its task's bits) returns nothing that depends on its steps: XLA
+    # may then drop the steps, and its figure is no throughput
     rows = [
-        [name, r["steps_per_s_median"], f"{r['steps_per_s_min']:.3g} - {r['steps_per_s_max']:.3g}",
+        [name + (" (no episode ended: not comparable)" if not r["episodes_ended"] else ""),
+         r["steps_per_s_median"], f"{r['steps_per_s_min']:.3g} - {r['steps_per_s_max']:.3g}",
          r["episodes_ended"], r.get("step_env_steps_per_s", "")]
         for name, r in result["envs"].items()
     ]
