@@ -36,6 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rbil_jax.envs.wrappers import Wrapper
+
 # --------------------------------------------------------------------------------------------
 # spaces (duck-compatible with gymnax.environments.spaces)
 # --------------------------------------------------------------------------------------------
@@ -408,19 +410,11 @@ def rollout(
     return jax.lax.scan(body, (obs, state), jax.random.split(key_run, num_steps))
 
 
-class GymnaxSpaces:
+class GymnaxSpaces(Wrapper):
     """Proxy of an env whose ``action_space`` / ``observation_space`` are gymnax's own space
     classes, for gymnax wrappers that check ``isinstance`` (``FlattenObservationWrapper``,
     ``StickyActionWrapper``). Everything else is forwarded. gymnax is imported lazily (it is a
     dev dependency only)."""
-
-    def __init__(self, env: Any):
-        self._env = env
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "_env":
-            raise AttributeError(name)
-        return getattr(self._env, name)
 
     def action_space(self, params: Any = None) -> Any:
         from gymnax.environments import spaces

@@ -20,6 +20,19 @@ import jax.numpy as jnp
 from flax import struct
 
 
+class Wrapper:
+    """Base of an env wrapper: the wrapped env is ``_env``, and every attribute the wrapper
+    does not define is the wrapped env's."""
+
+    def __init__(self, env: Any):
+        self._env = env
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "_env":  # not set yet (copy, pickle): no recursion
+            raise AttributeError(name)
+        return getattr(self._env, name)
+
+
 @struct.dataclass
 class LogState:
     """State of a :class:`LogWrapper`: the wrapped env's state and the running statistics of
@@ -31,7 +44,7 @@ class LogState:
     episode_length: jax.Array
 
 
-class LogWrapper:
+class LogWrapper(Wrapper):
     """An env (gymnax >= 1.0 API) whose ``step`` reports episode statistics in ``info``.
 
     Args:
@@ -55,14 +68,6 @@ class LogWrapper:
     ...); ``reset_env`` / ``step_env`` too, so they take and return the *wrapped* env's state
     and keep no statistics.
     """
-
-    def __init__(self, env: Any):
-        self._env = env
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "_env":  # not set yet (copy, pickle): no recursion
-            raise AttributeError(name)
-        return getattr(self._env, name)
 
     @property
     def name(self) -> str:
@@ -116,7 +121,7 @@ class LabelledState:
     fluents: jax.Array
 
 
-class Labelled:
+class Labelled(Wrapper):
     """Any gymnax-API env with the bolt's sensors: ``fluent_names`` and ``fluents(state)``.
 
     Args:
@@ -142,11 +147,6 @@ class Labelled:
         self._env = env
         self.fluent_names = names
         self.labeller = labeller
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "_env":
-            raise AttributeError(name)
-        return getattr(self._env, name)
 
     @property
     def name(self) -> str:

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rbil_jax.envs.wrappers import LogWrapper
+from rbil_jax.envs.wrappers import LogWrapper, Wrapper
 
 TIE_BREAKS = ("first", "random")
 TRACES = ("replacing", "accumulating")
@@ -115,20 +115,12 @@ def unlogged(env: Any) -> Any:
     return env._env if isinstance(env, LogWrapper) else env
 
 
-class EnvOutcome:
+class EnvOutcome(Wrapper):
     """An env whose ``step_env`` adds its own outcome to ``info``: ``env_reward`` float32[],
     ``env_terminated`` bool[] and ``env_time_limit`` bool[] (``is_truncated`` of the new
     state). A bolt over it passes them on (:meth:`rbil_jax.bolt.BoltWrapper.with_env`), so a
     counterfactual update can tell the env's part of a transition from the bolt's. Every other
     attribute is the wrapped env's."""
-
-    def __init__(self, env: Any):
-        self._env = env
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "_env":
-            raise AttributeError(name)
-        return getattr(self._env, name)
 
     def step_env(self, key: jax.Array, state: Any, action: jax.Array, params: Any):
         obs, new_state, reward, terminated, info = self._env.step_env(key, state, action, params)
