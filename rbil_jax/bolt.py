@@ -85,13 +85,16 @@ SHAPING_MODES = ("potential", "progress", "none")
 
 
 def fluent_bits(fluents: jax.Array) -> jax.Array:
-    """``int32[...]`` symbol of ``bool[..., k]`` fluents: ``sum(f_i << i)`` (0 when ``k == 0``)."""
+    """``int32[...]`` symbol of ``bool[..., k]`` fluents: ``sum(f_i << i)`` (0 when ``k == 0``).
+
+    The ``k`` bits are OR-ed one by one (``k`` is static and small) rather than summed with a
+    reduction: elementwise ops fuse into the table gather that reads the symbol, where a
+    reduction is a kernel of its own on every step."""
     fluents = jnp.asarray(fluents)
-    k = fluents.shape[-1]
-    if k == 0:
-        return jnp.zeros(fluents.shape[:-1], jnp.int32)
-    shifts = jnp.arange(k, dtype=jnp.int32)
-    return jnp.sum(fluents.astype(jnp.int32) << shifts, axis=-1).astype(jnp.int32)
+    symbol = jnp.zeros(fluents.shape[:-1], jnp.int32)
+    for i in range(fluents.shape[-1]):
+        symbol = symbol | (fluents[..., i].astype(jnp.int32) << i)
+    return symbol
 
 
 def align_dfa(dfa: DFA, fluent_names: Sequence[str]) -> DFA:

@@ -310,9 +310,12 @@ class _Breakout(Environment):
 
     def _events(self, before: jax.Array, col_hot: jax.Array, hit: jax.Array) -> jax.Array:
         """``bool[cols]``: the column emptied by a step that removes at most one brick, in the
-        ``col_hot`` column when ``hit``: it held exactly that one brick before."""
-        last = jnp.sum(jnp.logical_and(before, col_hot[None, :])) == 1
-        return col_hot & jnp.logical_and(hit, last)
+        ``col_hot`` column when ``hit``: it held exactly that one brick before. The column
+        counts are summed row by row (elementwise, so they fuse with the step), not reduced."""
+        count = before[0].astype(jnp.int32)
+        for row in before[1:]:
+            count = count + row.astype(jnp.int32)
+        return col_hot & hit & (count == 1)
 
     def _initial_bricks(self) -> jax.Array:
         return jnp.ones((self.rows, self.cols), dtype=jnp.bool_)
