@@ -695,106 +695,109 @@ class BraxBoltWrapper:
         return BraxBoltWrapper._cls(env, bolt, fluents_fn, fluent_names)
 
 
+class _BraxBolt:
+    """The methods of :class:`BraxBoltWrapper`, mixed into brax's ``Wrapper`` on first use."""
+
+    def __init__(self, env, bolt, fluents_fn, fluent_names):
+        super().__init__(env)
+        fluents_fn, names = bolt_sensors(env, bolt, fluents_fn, fluent_names)
+        self.bolt = bolt
+        self.fluent_names = names
+        self._fluents_fn = fluents_fn
+        self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
+        self._n_q = int(sum(self.tables.n_states))
+
+    @property
+    def observation_size(self) -> int:
+        inner = self.env.observation_size
+        if not isinstance(inner, int | np.integer):
+            raise ValueError(f"BraxBoltWrapper needs a flat obs, got size {inner}")
+        return int(inner) + self._n_q
+
+    @property
+    def dfa_one_hot_size(self) -> int:
+        """Length of the trailing DFA-state one-hot block of ``obs`` (``sum_g Q_g``)."""
+        return self._n_q
+
+    def fluents(self, state: Any) -> jax.Array:
+        """``bool[k]`` fluents of the last transition (of the wrapped env's state)."""
+        from brax.envs.base import State
+
+        ps = state.pipeline_state
+        inner = state.replace(pipeline_state=ps.env) if isinstance(state, State) else ps
+        return jnp.asarray(self._fluents_fn(inner), bool)
+
+    def _obs(self, obs: jax.Array, q: jax.Array) -> jax.Array:
+        return jnp.concatenate([jnp.asarray(obs, jnp.float32), dfa_one_hot(self.tables, q)])
+
+    def reset(self, rng: jax.Array) -> Any:
+        s = self.env.reset(rng)
+        b = bolt_reset(self.tables)
+        g = jnp.arange(b.q.shape[0])
+        zero = jnp.float32(0.0)
+        info = {
+            **s.info,
+            "dfa_state": b.q,
+            "bolt_paid": b.paid,
+            "goal_reached": self.tables.accepting[g, b.q],
+            "bolt_failed": jnp.bool_(False),
+            "fluents": jnp.zeros((len(self.fluent_names),), bool),
+        }
+        metrics = {**s.metrics, "goal_reward": zero, "shaping": zero,
+                   "bolt_accepted": zero, "bolt_failed": zero}
+        return s.replace(
+            pipeline_state=BraxBoltPipelineState(env=s.pipeline_state, first=jnp.bool_(True)),
+            obs=self._obs(s.obs, b.q), info=info, metrics=metrics,
+        )
+
+    def step(self, state: Any, action: jax.Array) -> Any:
+        ps = state.pipeline_state
+        init = bolt_reset(self.tables)
+        first = ps.first
+        b = BoltState(
+            q=jnp.where(first, init.q, state.info["dfa_state"]),
+            paid=jnp.where(first, init.paid, state.info["bolt_paid"]),
+        )
+        env_obs = state.obs[: state.obs.shape[-1] - self._n_q]
+        inner = self.env.step(state.replace(pipeline_state=ps.env, obs=env_obs), action)
+        fl = jnp.asarray(self._fluents_fn(inner), bool)
+        b2, goal_r, accepted, failed = bolt_step(self.tables, b, fluent_bits(fl))
+        g = jnp.arange(b.q.shape[0])
+        was_failed = jnp.any(self.tables.sink[g, b.q])
+        newly_failed = failed & ~was_failed
+        ends = (inner.done > 0) | bolt_terminates(self.tables, accepted, failed)
+        shaping = bolt_shaping(self.tables, b.q, b2.q, ends)
+        reward = jnp.asarray(inner.reward, jnp.float32) + goal_r + shaping
+        info = {
+            **inner.info,
+            "dfa_state": b2.q,
+            "bolt_paid": b2.paid,
+            "goal_reached": self.tables.accepting[g, b2.q],
+            "bolt_failed": failed,
+            "fluents": fl,
+        }
+        newly_acc = accepted & ~jnp.all(self.tables.accepting[g, b.q])
+        metrics = {**inner.metrics, "goal_reward": goal_r, "shaping": shaping,
+                   "bolt_accepted": newly_acc.astype(jnp.float32),
+                   "bolt_failed": newly_failed.astype(jnp.float32)}
+        return inner.replace(
+            pipeline_state=BraxBoltPipelineState(env=inner.pipeline_state,
+                                                 first=jnp.bool_(False)),
+            obs=self._obs(inner.obs, b2.q),
+            reward=reward,
+            done=ends.astype(jnp.float32),
+            info=info,
+            metrics=metrics,
+        )
+
+    def render(self, state: Any, *args: Any, **kwargs: Any) -> Any:
+        ps = state.pipeline_state
+        return self.env.render(ps.env if isinstance(ps, BraxBoltPipelineState) else ps,
+                               *args, **kwargs)
+
+
 def _make_brax_bolt_class() -> type:
-    from brax.envs.base import State, Wrapper
+    from brax.envs.base import Wrapper
 
-    class _BraxBoltWrapper(Wrapper):
-        __doc__ = BraxBoltWrapper.__doc__
-
-        def __init__(self, env, bolt, fluents_fn, fluent_names):
-            super().__init__(env)
-            fluents_fn, names = bolt_sensors(env, bolt, fluents_fn, fluent_names)
-            self.bolt = bolt
-            self.fluent_names = names
-            self._fluents_fn = fluents_fn
-            self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
-            self._n_q = int(sum(self.tables.n_states))
-
-        @property
-        def observation_size(self) -> int:
-            inner = self.env.observation_size
-            if not isinstance(inner, int | np.integer):
-                raise ValueError(f"BraxBoltWrapper needs a flat obs, got size {inner}")
-            return int(inner) + self._n_q
-
-        @property
-        def dfa_one_hot_size(self) -> int:
-            """Length of the trailing DFA-state one-hot block of ``obs`` (``sum_g Q_g``)."""
-            return self._n_q
-
-        def fluents(self, state: Any) -> jax.Array:
-            """``bool[k]`` fluents of the last transition (of the wrapped env's state)."""
-            ps = state.pipeline_state
-            inner = state.replace(pipeline_state=ps.env) if isinstance(state, State) else ps
-            return jnp.asarray(self._fluents_fn(inner), bool)
-
-        def _obs(self, obs: jax.Array, q: jax.Array) -> jax.Array:
-            return jnp.concatenate([jnp.asarray(obs, jnp.float32), dfa_one_hot(self.tables, q)])
-
-        def reset(self, rng: jax.Array) -> Any:
-            s = self.env.reset(rng)
-            b = bolt_reset(self.tables)
-            g = jnp.arange(b.q.shape[0])
-            zero = jnp.float32(0.0)
-            info = {
-                **s.info,
-                "dfa_state": b.q,
-                "bolt_paid": b.paid,
-                "goal_reached": self.tables.accepting[g, b.q],
-                "bolt_failed": jnp.bool_(False),
-                "fluents": jnp.zeros((len(self.fluent_names),), bool),
-            }
-            metrics = {**s.metrics, "goal_reward": zero, "shaping": zero,
-                       "bolt_accepted": zero, "bolt_failed": zero}
-            return s.replace(
-                pipeline_state=BraxBoltPipelineState(env=s.pipeline_state, first=jnp.bool_(True)),
-                obs=self._obs(s.obs, b.q), info=info, metrics=metrics,
-            )
-
-        def step(self, state: Any, action: jax.Array) -> Any:
-            ps = state.pipeline_state
-            init = bolt_reset(self.tables)
-            first = ps.first
-            b = BoltState(
-                q=jnp.where(first, init.q, state.info["dfa_state"]),
-                paid=jnp.where(first, init.paid, state.info["bolt_paid"]),
-            )
-            env_obs = state.obs[: state.obs.shape[-1] - self._n_q]
-            inner = self.env.step(state.replace(pipeline_state=ps.env, obs=env_obs), action)
-            fl = jnp.asarray(self._fluents_fn(inner), bool)
-            b2, goal_r, accepted, failed = bolt_step(self.tables, b, fluent_bits(fl))
-            g = jnp.arange(b.q.shape[0])
-            was_failed = jnp.any(self.tables.sink[g, b.q])
-            newly_failed = failed & ~was_failed
-            ends = (inner.done > 0) | bolt_terminates(self.tables, accepted, failed)
-            shaping = bolt_shaping(self.tables, b.q, b2.q, ends)
-            reward = jnp.asarray(inner.reward, jnp.float32) + goal_r + shaping
-            info = {
-                **inner.info,
-                "dfa_state": b2.q,
-                "bolt_paid": b2.paid,
-                "goal_reached": self.tables.accepting[g, b2.q],
-                "bolt_failed": failed,
-                "fluents": fl,
-            }
-            newly_acc = accepted & ~jnp.all(self.tables.accepting[g, b.q])
-            metrics = {**inner.metrics, "goal_reward": goal_r, "shaping": shaping,
-                       "bolt_accepted": newly_acc.astype(jnp.float32),
-                       "bolt_failed": newly_failed.astype(jnp.float32)}
-            return inner.replace(
-                pipeline_state=BraxBoltPipelineState(env=inner.pipeline_state,
-                                                     first=jnp.bool_(False)),
-                obs=self._obs(inner.obs, b2.q),
-                reward=reward,
-                done=ends.astype(jnp.float32),
-                info=info,
-                metrics=metrics,
-            )
-
-        def render(self, state: Any, *args: Any, **kwargs: Any) -> Any:
-            ps = state.pipeline_state
-            return self.env.render(ps.env if isinstance(ps, BraxBoltPipelineState) else ps,
-                                   *args, **kwargs)
-
-    _BraxBoltWrapper.__name__ = _BraxBoltWrapper.__qualname__ = "BraxBoltWrapper"
-    return _BraxBoltWrapper
+    return type("BraxBoltWrapper", (_BraxBolt, Wrapper), {"__doc__": BraxBoltWrapper.__doc__,
+                                                         "__module__": __name__})

@@ -181,38 +181,18 @@ def learn_dfa(
         a bad option value); a teacher DFA over other fluents or that disagrees with a trace's
         label; conflicting labels for an exact learner.
     """
-    if not isinstance(traces, TraceSet):
-        raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
-    _check_choice("algorithm", algorithm, ALGORITHMS)
-    _check_choice("unseen", unseen, UNSEEN)
-    _check_choice("passive learner", passive, PASSIVE)
-    bad = set(options) - _OPTIONS[algorithm]
-    if bad:
-        raise ValueError(
-            f"unknown options {sorted(bad)} for {algorithm!r}; valid: {sorted(_OPTIONS[algorithm])}"
-        )
-    teacher: DFA | Callable | None = None
-    if algorithm == "lstar":
-        if isinstance(oracle, DFA) or callable(oracle):
-            teacher = oracle
-        else:
-            _check_choice("oracle", oracle, ORACLES)
-        sat_only = sorted(set(options) - set(_LSTAR_OWN))
-        if sat_only and not (oracle == "hybrid" and passive == "sat"):
-            raise ValueError(
-                f"options {sat_only} are for the SAT model of oracle='hybrid', passive='sat' "
-                f"(got oracle={oracle if isinstance(oracle, str) else type(oracle).__name__!r}, "
-                f"passive={passive!r}); L*'s own options: {list(_LSTAR_OWN)}"
-            )
-    if algorithm not in NOISY and traces.conflicting():
-        w = traces.conflicting()[0]
-        raise ValueError(
-            f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
-            f"({len(traces.conflicting())} conflicting traces): {algorithm!r} fits the labels "
-            f"exactly; use a noise-tolerant learner: {list(NOISY)}"
-        )
+    teacher = _check_learn_args(traces, algorithm, oracle, passive, unseen, options)
     if algorithm in NOISY:
         return _learn_noisy(traces, algorithm, unseen, return_info, options)
+    dfa, info = _learn_exact(traces, algorithm, oracle, teacher, passive, unseen, options)
+    return (dfa, info) if return_info else dfa
+
+
+def _learn_exact(
+    traces: TraceSet, algorithm: str, oracle: Any, teacher: Any, passive: str, unseen: str,
+    options: dict[str, Any],
+) -> tuple[DFA, dict[str, Any]]:
+    """:func:`learn_dfa` for the exact learners (checked arguments): ``(dfa, info)``."""
     fl = traces.fluents
     t0 = time.perf_counter()
     k_sym = 1 << len(fl)
@@ -251,7 +231,49 @@ def learn_dfa(
         raise RuntimeError(f"{algorithm} returned a DFA inconsistent with the traces (a bug)")
     info["time_s"] = time.perf_counter() - t0
     info["states"] = dfa.n_states
-    return (dfa, info) if return_info else dfa
+    return dfa, info
+
+
+def _check_learn_args(
+    traces: Any, algorithm: str, oracle: Any, passive: str, unseen: str, options: dict
+) -> DFA | Callable | None:
+    """:func:`learn_dfa`'s arguments checked; returns the perfect teacher (``oracle`` when it
+    is a DFA or a callable, else ``None``).
+
+    Raises:
+      ValueError: as :func:`learn_dfa` says.
+    """
+    if not isinstance(traces, TraceSet):
+        raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
+    _check_choice("algorithm", algorithm, ALGORITHMS)
+    _check_choice("unseen", unseen, UNSEEN)
+    _check_choice("passive learner", passive, PASSIVE)
+    bad = set(options) - _OPTIONS[algorithm]
+    if bad:
+        raise ValueError(
+            f"unknown options {sorted(bad)} for {algorithm!r}; valid: {sorted(_OPTIONS[algorithm])}"
+        )
+    teacher: DFA | Callable | None = None
+    if algorithm == "lstar":
+        if isinstance(oracle, DFA) or callable(oracle):
+            teacher = oracle
+        else:
+            _check_choice("oracle", oracle, ORACLES)
+        sat_only = sorted(set(options) - set(_LSTAR_OWN))
+        if sat_only and not (oracle == "hybrid" and passive == "sat"):
+            raise ValueError(
+                f"options {sat_only} are for the SAT model of oracle='hybrid', passive='sat' "
+                f"(got oracle={oracle if isinstance(oracle, str) else type(oracle).__name__!r}, "
+                f"passive={passive!r}); L*'s own options: {list(_LSTAR_OWN)}"
+            )
+    if algorithm not in NOISY and traces.conflicting():
+        w = traces.conflicting()[0]
+        raise ValueError(
+            f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
+            f"({len(traces.conflicting())} conflicting traces): {algorithm!r} fits the labels "
+            f"exactly; use a noise-tolerant learner: {list(NOISY)}"
+        )
+    return teacher
 
 
 def _lstar(
@@ -265,77 +287,89 @@ def _lstar(
     unseen: str,
     options: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    m = len(alphabet)
-    fl = traces.fluents
+    """L* on local-alphabet ``words``: with the traces as oracle (``oracle``, a passive model
+    behind ``"hybrid"``) or a perfect ``teacher``; ``(table, accepting, info)``."""
     data_eq = DatasetEquivalence(words, labels)
     extra: dict[str, Any] = {}
     if teacher is None:
         extra["oracle"] = oracle
         model = None
         if oracle == "hybrid":
-            extra["passive"] = passive
-            popts = {k: options[k] for k in _SAT_OPTIONS if k in options}
-            if passive != "sat":
-                popts = {}
-            pt, pa, pinfo = _run_passive(passive, words, labels, m, popts)
-            extra["passive_states"] = int(pt.shape[0])
-            extra.update({f"passive_{k}": v for k, v in pinfo.items()
-                          if k in ("sat_states", "clique_size", "sat_calls")})
-            model = _complete_local(pt, pa, unseen)
-        member = dataset_membership(words, labels, oracle, model)
-        equiv = data_eq
+            model = _hybrid_model(words, labels, len(alphabet), passive, unseen, options, extra)
+        member, equiv = dataset_membership(words, labels, oracle, model), data_eq
     else:
-        if isinstance(teacher, DFA):
-            if set(teacher.fluents) != set(fl):
-                raise ValueError(f"teacher DFA is over fluents {teacher.fluents}, traces over {fl}")
-            target = teacher.numpy()
-            if target.fluents != fl:
-                from rbil_jax.automata.dfa import _align
-
-                target = _align(DFA.create(np.zeros((1, 1 << len(fl)), int), [False], 0, fl),
-                                target)
-            t_table = np.asarray(target.transitions).tolist()
-            t_acc = np.asarray(target.accepting).tolist()
-            t_init = int(target.initial)
-
-            def member(w: tuple[int, ...]) -> bool:
-                q = t_init
-                for a in w:
-                    q = t_table[q][alphabet[a]]
-                return t_acc[q]
-
-            def equiv(table: np.ndarray, acc: np.ndarray) -> tuple[int, ...] | None:
-                cex = data_eq(table, acc)
-                if cex is not None:
-                    return cex
-                hyp = _expand(table, acc, alphabet, fl, "sink", traces.drop_empty)
-                same, word = equivalent(target, hyp)
-                if same:
-                    return None
-                syms = encode_trace(word, fl)
-                index = {s: i for i, s in enumerate(alphabet)}
-                return tuple(index[s] for s in syms if s in index)
-
-            extra["oracle"] = "dfa"
-        else:
-            fn = teacher
-
-            def member(w: tuple[int, ...]) -> bool:
-                return bool(fn(tuple(alphabet[a] for a in w)))
-
-            equiv = data_eq
-            extra["oracle"] = "callable"
+        member, equiv, extra["oracle"] = _teacher_oracles(teacher, traces, alphabet, data_eq)
         for w, y in zip(words, labels, strict=True):
             if member(w) != bool(y):
-                trace = [sorted(v) for v in _valuations([alphabet[a] for a in w], fl)]
+                trace = [sorted(v) for v in _valuations([alphabet[a] for a in w], traces.fluents)]
                 raise ValueError(
                     f"the teacher labels trace {trace} {'negative' if y else 'positive'}, "
                     f"the traces say {'positive' if y else 'negative'}"
                 )
-    res = run_lstar(m, CachedMembership(member), equiv,
+    res = run_lstar(len(alphabet), CachedMembership(member), equiv,
                     **{k: options[k] for k in _LSTAR_OWN if k in options})
     extra.update(res.stats)
     return res.transitions, res.accepting, extra
+
+
+def _hybrid_model(words: list, labels: np.ndarray, m: int, passive: str, unseen: str,
+                  options: dict[str, Any], extra: dict[str, Any]) -> Any:
+    """The passive model behind ``oracle="hybrid"`` (its figures added to ``extra``)."""
+    extra["passive"] = passive
+    popts = {k: options[k] for k in _SAT_OPTIONS if k in options} if passive == "sat" else {}
+    pt, pa, pinfo = _run_passive(passive, words, labels, m, popts)
+    extra["passive_states"] = int(pt.shape[0])
+    extra.update({f"passive_{k}": v for k, v in pinfo.items()
+                  if k in ("sat_states", "clique_size", "sat_calls")})
+    return _complete_local(pt, pa, unseen)
+
+
+def _teacher_oracles(
+    teacher: DFA | Callable, traces: TraceSet, alphabet: list[int], data_eq: Any
+) -> tuple[Callable, Callable, str]:
+    """``(membership, equivalence, name)`` of a perfect teacher: a DFA (membership by it,
+    equivalence on the traces and then exact) or a callable on symbol words (membership; the
+    traces for equivalence).
+
+    Raises:
+      ValueError: a teacher DFA over other fluents than the traces'.
+    """
+    fl = traces.fluents
+    if not isinstance(teacher, DFA):
+
+        def call(w: tuple[int, ...]) -> bool:
+            return bool(teacher(tuple(alphabet[a] for a in w)))
+
+        return call, data_eq, "callable"
+    if set(teacher.fluents) != set(fl):
+        raise ValueError(f"teacher DFA is over fluents {teacher.fluents}, traces over {fl}")
+    target = teacher.numpy()
+    if target.fluents != fl:
+        from rbil_jax.automata.dfa import _align
+
+        target = _align(DFA.create(np.zeros((1, 1 << len(fl)), int), [False], 0, fl), target)
+    t_table = np.asarray(target.transitions).tolist()
+    t_acc = np.asarray(target.accepting).tolist()
+    t_init = int(target.initial)
+    index = {s: i for i, s in enumerate(alphabet)}
+
+    def member(w: tuple[int, ...]) -> bool:
+        q = t_init
+        for a in w:
+            q = t_table[q][alphabet[a]]
+        return t_acc[q]
+
+    def equiv(table: np.ndarray, acc: np.ndarray) -> tuple[int, ...] | None:
+        cex = data_eq(table, acc)
+        if cex is not None:
+            return cex
+        hyp = _expand(table, acc, alphabet, fl, "sink", traces.drop_empty)
+        same, word = equivalent(target, hyp)
+        if same:
+            return None
+        return tuple(index[s] for s in encode_trace(word, fl) if s in index)
+
+    return member, equiv, "dfa"
 
 
 def _valuations(word: list[int], fluents: tuple[str, ...]) -> list[frozenset[str]]:

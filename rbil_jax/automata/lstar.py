@@ -91,63 +91,14 @@ def run_lstar(
     if n_symbols < 1:
         raise ValueError(f"the alphabet must have at least one symbol, got {n_symbols}")
     mq = membership if isinstance(membership, CachedMembership) else CachedMembership(membership)
-    alphabet = range(n_symbols)
-    S: list[Word] = [()]
-    E: list[Word] = [()]
-    rows: dict[Word, list[bool]] = {}
-
-    def add_row(w: Word) -> None:
-        if w not in rows:
-            rows[w] = [mq(w + e) for e in E]
-
-    def add_suffix(e: Word) -> None:
-        E.append(e)
-        for w, r in rows.items():
-            r.append(mq(w + e))
-
-    def extend(s: Word) -> None:
-        add_row(s)
-        for a in alphabet:
-            add_row(s + (a,))
-
-    extend(())
+    obs = ObservationTable(n_symbols, mq)
     eq_queries = 0
     converged = False
     while True:
-        # ---- make the table closed and consistent
-        while True:
-            reps: dict[tuple[bool, ...], Word] = {}
-            for s in S:
-                reps.setdefault(tuple(rows[s]), s)
-            new = []
-            seen = set()
-            for s in S:
-                for a in alphabet:
-                    r = tuple(rows[s + (a,)])
-                    if r not in reps and r not in seen:
-                        seen.add(r)
-                        new.append(s + (a,))
-            if new:
-                for w in new:
-                    S.append(w)
-                    extend(w)
-                continue
-            suffix = _inconsistency(S, E, rows, n_symbols)
-            if suffix is not None:
-                add_suffix(suffix)
-                continue
-            break
-        # ---- hypothesis
-        state_of = {r: i for i, r in enumerate(reps)}
-        access = list(reps.values())
-        n = len(access)
-        if max_states is not None and n > max_states:
-            raise RuntimeError(f"L* hypothesis has {n} states > max_states={max_states}")
-        table = np.empty((n, n_symbols), dtype=np.int32)
-        for q, s in enumerate(access):
-            for a in alphabet:
-                table[q, a] = state_of[tuple(rows[s + (a,)])]
-        acc = np.array([rows[s][0] for s in access], dtype=bool)
+        obs.close()
+        table, acc, access = obs.hypothesis()
+        if max_states is not None and len(access) > max_states:
+            raise RuntimeError(f"L* hypothesis has {len(access)} states > max_states={max_states}")
         if max_rounds is not None and eq_queries >= max_rounds:
             break
         eq_queries += 1
@@ -157,21 +108,91 @@ def run_lstar(
             break
         cex = tuple(int(a) for a in cex)
         suffix = _rivest_schapire(cex, table, access, mq)
-        if suffix in E:
+        if suffix in obs.E:
             raise RuntimeError(
                 f"counterexample {list(cex)} adds no new suffix: the teacher is inconsistent"
             )
-        add_suffix(suffix)
+        obs.add_suffix(suffix)
     stats = {
         "membership_total": mq.total,
         "membership_unique": mq.unique,
         "equivalence_queries": eq_queries,
         "rounds": eq_queries,
-        "prefixes": len(S),
-        "suffixes": len(E),
+        "prefixes": len(obs.S),
+        "suffixes": len(obs.E),
         "converged": converged,
     }
     return LStarResult(table, acc, access, stats)
+
+
+class ObservationTable:
+    """L*'s observation table: prefixes ``S`` (with their one-symbol extensions), suffixes
+    ``E``, and each row's membership answers ``rows[w][j] = membership(w + E[j])``."""
+
+    def __init__(self, n_symbols: int, membership: CachedMembership) -> None:
+        self.m = n_symbols
+        self.mq = membership
+        self.S: list[Word] = [()]
+        self.E: list[Word] = [()]
+        self.rows: dict[Word, list[bool]] = {}
+        self._extend(())
+
+    def _add_row(self, w: Word) -> None:
+        if w not in self.rows:
+            self.rows[w] = [self.mq(w + e) for e in self.E]
+
+    def _extend(self, s: Word) -> None:
+        self._add_row(s)
+        for a in range(self.m):
+            self._add_row(s + (a,))
+
+    def add_suffix(self, e: Word) -> None:
+        """Add suffix ``e`` to ``E`` and its column to every row."""
+        self.E.append(e)
+        for w, r in self.rows.items():
+            r.append(self.mq(w + e))
+
+    def close(self) -> None:
+        """Make the table closed (every extension's row is a prefix's) and consistent
+        (prefixes with equal rows have equal extensions' rows)."""
+        while True:
+            new = self._unclosed()
+            if new:
+                for w in new:
+                    self.S.append(w)
+                    self._extend(w)
+                continue
+            suffix = _inconsistency(self.S, self.E, self.rows, self.m)
+            if suffix is None:
+                return
+            self.add_suffix(suffix)
+
+    def _unclosed(self) -> list[Word]:
+        """Extensions whose rows no prefix has (one per distinct row)."""
+        reps = {tuple(self.rows[s]) for s in self.S}
+        new, seen = [], set()
+        for s in self.S:
+            for a in range(self.m):
+                r = tuple(self.rows[s + (a,)])
+                if r not in reps and r not in seen:
+                    seen.add(r)
+                    new.append(s + (a,))
+        return new
+
+    def hypothesis(self) -> tuple[np.ndarray, np.ndarray, list[Word]]:
+        """``(int32[n, m] table, bool[n] accepting, access words)`` of the closed table: one
+        state per distinct row of ``S`` (its first prefix is its access word), initial 0."""
+        reps: dict[tuple[bool, ...], Word] = {}
+        for s in self.S:
+            reps.setdefault(tuple(self.rows[s]), s)
+        state_of = {r: i for i, r in enumerate(reps)}
+        access = list(reps.values())
+        table = np.empty((len(access), self.m), dtype=np.int32)
+        for q, s in enumerate(access):
+            for a in range(self.m):
+                table[q, a] = state_of[tuple(self.rows[s + (a,)])]
+        acc = np.array([self.rows[s][0] for s in access], dtype=bool)
+        return table, acc, access
 
 
 def _inconsistency(
