@@ -345,6 +345,15 @@ PROCESS = textwrap.dedent("""
     else:
         import test_sweep
         sw.imitate = test_sweep.FakeImitate()
+    if args.get("cli"):  # the command line's path: rbil sweep --coordinator ...
+        from rbil_jax import cli
+        rc = cli.main(["sweep", args["game"], "--tasks", ",".join(args["tasks"]),
+                       "--seeds", args["seeds"], "--out", args["out"], "--quick", "-q",
+                       "--coordinator", args["address"], "--num-processes", "2",
+                       "--process-id", str(args["id"])])
+        ran = [f"{t}/seed{s}" for t, s, *_ in sw.imitate.calls]
+        print("RESULT " + json.dumps({"ran": ran, "rc": rc}))
+        sys.exit(0)
     res = sw.sweep(args["game"], args["tasks"], args["seeds"], out_dir=args["out"],
                    config=args["config"], bolt=args["bolt"],
                    coordinator_address=args["address"], num_processes=2,
@@ -396,6 +405,19 @@ def test_two_processes_split_the_cells_and_write_one_table(fake, tmp_path):
     again = sw.sweep("minecraft", TASKS, "0-2", out_dir=tmp_path / "two", config={"quick": True})
     assert not fake.calls and len(again.skipped) == 6
     assert without_times(again.data) == without_times(one.data)
+
+
+def test_two_cli_processes_write_the_one_process_table(fake, tmp_path):
+    got = two_processes(tmp_path / "two", 180, game="minecraft", tasks=TASKS, seeds="0-1",
+                        config=None, bolt=None, real=False, cli=True)
+    names = [f"{t}/seed{s}" for t in TASKS for s in range(2)]
+    assert [g["ran"] for g in got] == [names[0::2], names[1::2]] and [g["rc"] for g in got] == [
+        0, 0]
+    two = strict_load(tmp_path / "two" / "sweep.json")
+    assert two["processes"] == 2
+    assert rbil(["sweep", "minecraft", "--tasks", ",".join(TASKS), "--seeds", "0-1", "--out",
+                 str(tmp_path / "one"), "--quick", "-q"]) == 0
+    assert without_times(two) == without_times(strict_load(tmp_path / "one" / "sweep.json"))
 
 
 @pytest.mark.slow
