@@ -68,12 +68,36 @@ BENCHMARKS = [
     "third_party",
     "scaling",
     "kill_resume",
+    "harness",  # not a module: this runner's own record of a whole run (harness.json)
 ]
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)
 
 
 def available() -> list[str]:
     return [b for b in BENCHMARKS if (ROOT / f"{b}.py").exists()]
+
+
+def harness_result(mode: str, modules: list[dict[str, Any]], total_s: float) -> dict[str, Any]:
+    """The runner's record of a run of every module: ``modules`` (``name``, ``seconds``,
+    ``exit``) in order, ``total_s`` (wall time of the whole run, before the assembly),
+    ``complete`` (every available module ran)."""
+    return {"mode": mode, "modules": modules, "total_s": total_s,
+            "complete": [m["name"] for m in modules] == available()}
+
+
+def harness_markdown(r: dict[str, Any]) -> str:
+    """The harness section: the run's total and each module's wall time."""
+    from benchmarks.common import goals_for
+
+    rows = [[m["name"], f"{m['seconds']:.1f}", m["exit"]] for m in r["modules"]]
+    g = goals_for("harness", r)[0]
+    return "\n".join([
+        "## harness", "",
+        f"`python -m benchmarks --{r['mode']}`: every module in its own process, one after the "
+        f"other, then RESULTS.md assembled: {r['total_s']:.0f} s in all.", "",
+        md_table(["module", "seconds", "exit"], rows), "",
+        f"Goal: {g['goal']} — {g['figure']}: {met_text(g['met'])}.",
+    ])
 
 
 def load_results(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
@@ -116,8 +140,9 @@ def goals_table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
         data = results.get(bench, {}).get("cpu")
         g = goals_of(bench, "cpu").get(gid)
         if data is None or g is None:
-            row = [text, "not measured yet", "not measured",
-                   f"run `python -m benchmarks.{bench}`"]
+            cmd = "python -m benchmarks --quick" if bench == "harness" else \
+                f"python -m benchmarks.{bench}"
+            row = [text, "not measured yet", "not measured", f"run `{cmd}`"]
         else:
             m = data.get("machine", {})
             row = [text, g["figure"], met_text(g["met"]),
@@ -172,9 +197,10 @@ def assemble(path: Path | None = None, folder: Path | None = None) -> Path:
     for name in BENCHMARKS:
         per = results.get(name, {})
         if not per:
-            if (ROOT / f"{name}.py").exists() or name == "pipeline":
-                parts.append(f"## {name}\n\nNot measured yet: run `python -m benchmarks."
-                             f"{name}`.\n")
+            if (ROOT / f"{name}.py").exists() or name in ("pipeline", "harness"):
+                cmd = "--quick" if name == "harness" else f".{name}"
+                parts.append(f"## {name}\n\nNot measured yet: run `python -m benchmarks"
+                             f"{cmd}`.\n")
             continue
         for backend in sorted(per, key=lambda b: (b != "cpu", b)):
             parts.append(_section(name, backend, per[backend], folder))
@@ -202,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "RBIL_BENCH_RESULTS_DIR": str(folder)}
     if args.smoke:
         env = smoke_env(env)
-    failed = []
+    failed, timed = [], []
+    t_all = time.perf_counter()
     for name in names:
         cmd = [sys.executable, "-m", f"benchmarks.{name}"]
         if args.smoke:
@@ -212,9 +239,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {' '.join(cmd)}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.call(cmd, cwd=ROOT.parent, env=env)
-        print(f"== {name}: exit {rc} in {time.perf_counter() - t0:.1f} s", flush=True)
+        seconds = time.perf_counter() - t0
+        print(f"== {name}: exit {rc} in {seconds:.1f} s", flush=True)
+        timed.append({"name": name, "seconds": seconds, "exit": rc})
         if rc:
             failed.append(name)
+    if args.only is None:  # a run of every module: its own record, then the assembly
+        from benchmarks.common import write_result
+
+        mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+        r = harness_result(mode, timed, time.perf_counter() - t_all)
+        write_result("harness", r, harness_markdown(r), smoke=args.smoke)
+        print(f"== harness: {r['total_s']:.1f} s", flush=True)
     print(f"wrote {assemble(folder=folder)}")
     if failed:
         print(f"failed: {failed}", file=sys.stderr)

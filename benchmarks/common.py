@@ -469,6 +469,8 @@ EQUAL_RETURN_FRACTION = 0.9
 BOLT_OVERHEAD_MAX = 0.10  # 1 - bolted PPO steps/s / bare PPO steps/s
 # the bolted breakout-ball's raw rollout time over the bare env's, at most (bolt_env_overhead)
 BOLT_ENV_OVERHEAD_MAX = 1.10
+# python -m benchmarks --quick, every module, on the 2-core CPU
+QUICK_HARNESS_MAX_S = 600.0
 # presets: the least sampled success by the true DFA (1000 episodes), per goal id and env
 PRESET_GOALS = {
     "presets_variant_a": {"sapientino-omni": 0.95, "minecraft-teleport": 0.95,
@@ -593,6 +595,9 @@ GOALS: list[tuple[str, str, str]] = [
     ("craft_crm_speed", "craft_crm",
      f"craft maps: q_crm >= {CRAFT_SPEEDUP_MIN:g}x the env steps/s of Toro Icarte's tabular CRM "
      "(his code run on the same machine)"),
+    ("quick_harness", "harness",
+     f"`python -m benchmarks --quick` <= {QUICK_HARNESS_MAX_S / 60:g} min on the 2-core CPU, "
+     "every module included"),
 ]
 GOAL_TEXT = {gid: text for gid, _, text in GOALS}
 
@@ -957,6 +962,22 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _goals_harness(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """From ``harness.json`` (``python -m benchmarks``'s own record): met when a quick run of
+    every module exited 0 within :data:`QUICK_HARNESS_MAX_S`."""
+    if result_mode(r) != "quick":
+        return [goal("quick_harness", f"not measured (a {result_mode(r)} run)", None)]
+    mods = r.get("modules", [])
+    failed = [m["name"] for m in mods if m.get("exit") != 0]
+    slow = sorted(mods, key=lambda m: -m["seconds"])[:3]
+    whole = "every module" if r.get("complete") else "not every module"
+    figure = (f"{r['total_s']:.0f} s for {len(mods)} modules ({whole}"
+              + (f"; failed: {failed}" if failed else "") + "); slowest: "
+              + ", ".join(f"{m['name']} {m['seconds']:.0f} s" for m in slow))
+    met = r.get("complete") and not failed and r["total_s"] <= QUICK_HARNESS_MAX_S
+    return [goal("quick_harness", figure, bool(met), value=r["total_s"])]
+
+
 GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "third_party": _goals_third_party,
     "craft_crm": _goals_craft,
@@ -969,6 +990,7 @@ GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "ppo_throughput": _goals_ppo,
     "pipeline": _goals_pipeline,
     "presets": _goals_presets,
+    "harness": _goals_harness,
 }
 
 

@@ -280,6 +280,36 @@ def test_runner_smoke_only(tmp_path):
     assert bad.returncode == 2 and "nope" in bad.stderr
 
 
+def test_runner_records_a_whole_run_in_harness_json(tmp_path, monkeypatch):
+    import benchmarks.__main__ as runner
+
+    names = ["ltlf_compile", "dfa_learning"]
+    monkeypatch.setattr(runner, "available", lambda: names)
+    monkeypatch.setattr(runner.subprocess, "call",
+                        lambda cmd, **kw: 3 if cmd[2] == "benchmarks.dfa_learning" else 0)
+    monkeypatch.setenv("RBIL_BENCH_RESULTS_DIR", str(tmp_path))
+    assert runner.main(["--smoke"]) == 1  # a module failed
+    r = _load(tmp_path, "harness")
+    assert r["mode"] == "smoke" and r["complete"]
+    assert [(m["name"], m["exit"]) for m in r["modules"]] == [(names[0], 0), (names[1], 3)]
+    assert r["goals"][0]["met"] is None  # only a quick run is judged
+    assert "## harness" in (tmp_path / "RESULTS.md").read_text()
+    monkeypatch.setattr(runner.subprocess, "call", lambda cmd, **kw: 0)
+    (tmp_path / "harness.json").unlink()
+    assert runner.main(["--smoke", "--only", "ltlf_compile"]) == 0
+    assert not (tmp_path / "harness.json").exists()  # a partial run is no harness figure
+
+
+@pytest.mark.parametrize("total, exits, complete, met", [
+    (590.0, [0, 0], True, True), (601.0, [0, 0], True, False), (100.0, [0, 2], True, False),
+    (100.0, [0, 0], False, False)])
+def test_quick_harness_goal(total, exits, complete, met):
+    mods = [{"name": n, "seconds": total / 2, "exit": e} for n, e in zip("ab", exits, strict=True)]
+    g = common.goals_for("harness", {"mode": "quick", "modules": mods, "total_s": total,
+                                     "complete": complete})[0]
+    assert g["id"] == "quick_harness" and g["met"] is met and g["value"] == total
+
+
 def test_results_dir_smoke_default(monkeypatch):
     monkeypatch.delenv("RBIL_BENCH_RESULTS_DIR", raising=False)
     assert common.results_dir(smoke=True) == common.SMOKE_DIR
