@@ -704,14 +704,15 @@ def _goal_env_vs_gymnax(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def _goal_bolt_env_overhead(b: dict[str, Any]) -> dict[str, Any]:
-    """From ``env_throughput``'s ``bolt_overhead``: the larger of the two readings' ratios."""
+    """From ``env_throughput``'s ``bolt_overhead``: the larger of the two readings' median
+    per-round ratios (results from before per-round figures: the larger ratio of medians)."""
     parts = []
     for reading in ("obs_read", "obs_dropped"):
         x, bare = b[reading]["bolted"], b[reading]["bare"]
         per = x["round_ratios"]
-        parts.append(f"{reading} {x['ratio']:.3f}x ({1e3 * bare['seconds_median']:.3g} -> "
-                     f"{1e3 * x['seconds_median']:.3g} ms; per round "
-                     f"{x['round_ratio_median']:.3f}x, {min(per):.2f}-{max(per):.2f}x)")
+        parts.append(f"{reading} per round {x['round_ratio_median']:.3f}x ({min(per):.2f}-"
+                     f"{max(per):.2f}x), ratio of medians {x['ratio']:.3f}x ("
+                     f"{1e3 * bare['seconds_median']:.3g} -> {1e3 * x['seconds_median']:.3g} ms)")
     return goal("bolt_env_overhead",
                 f"{b['ratio']:.3f}x: " + "; ".join(parts)
                 + f"; {b['num_envs']} envs x {b['num_steps']} steps, {b['rounds']} rounds",

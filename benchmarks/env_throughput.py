@@ -14,8 +14,12 @@ Goals: ``breakout-ball`` >= 2x gymnax ``Breakout-MinAtar`` steps/s; the restrain
 Bolt overhead: ``breakout-ball`` bare and behind the pipeline's bolt on its true task
 (``left_to_right``: goal reward 30, progress shaping, termination on acceptance), random actions
 (``rollout`` with ``random_policy``), 4096 envs x 128 steps, in one process: the runs take turns
-(one call each per round, the order alternating between rounds), compile excluded; the figure
-is the ratio of the median times, with the per-round ratios beside it. Two readings of a raw
+(one call each per round, the order alternating between rounds), compile excluded. The figure
+is the median of the per-round ratios (bolted / bare of the same round), the paired estimate: a
+round's two runs share the machine's state, while the machine's speed drifts between rounds
+(bare medians from 65 to 230 ms across runs of one day on the same VM), which can put the two
+medians of a run in different modes. The ratio of the medians is reported beside it. Two
+readings of a raw
 rollout, both measured: ``obs_read`` returns the sum of the last observation, so that XLA builds
 every step's observation (a policy reads it); ``obs_dropped`` returns only rewards and done
 flags, so XLA drops the observations altogether (the bolt's observation one-hot as well as the
@@ -213,7 +217,8 @@ def measure_bolt_overhead(num_envs: int, num_steps: int, rounds: int) -> dict:
     """The bolt's cost in a raw rollout (see the module docstring): for each reading
     (``obs_read``, ``obs_dropped``) the bare and bolted runs' times (and ``fluents_only``'s in
     ``obs_dropped``), their ratio of medians and per-round ratios; ``ratio`` is the larger of
-    the two readings' ratios (the goal's figure)."""
+    the two readings' per-round median ratios (the goal's figure), ``ratio_of_medians`` the
+    larger of their ratios of medians."""
     env, bolted, fluents_only, params = bolted_goal_env()
     out: dict[str, Any] = {"env": ENV_GOAL_OURS, "bolt": dict(BOLT_CONFIG), "num_envs": num_envs,
                            "num_steps": num_steps, "rounds": rounds}
@@ -226,7 +231,9 @@ def measure_bolt_overhead(num_envs: int, num_steps: int, rounds: int) -> dict:
         out[reading] = {"bare": {"seconds_median": statistics.median(times["bare"]),
                                  "times": times["bare"]},
                         **{n: _vs_bare(times, n) for n in runs if n != "bare"}}
-    out["ratio"] = max(out[r]["bolted"]["ratio"] for r in ("obs_read", "obs_dropped"))
+    readings = ("obs_read", "obs_dropped")
+    out["ratio"] = max(out[r]["bolted"]["round_ratio_median"] for r in readings)
+    out["ratio_of_medians"] = max(out[r]["bolted"]["ratio"] for r in readings)
     return out
 
 
@@ -278,6 +285,11 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
     }
 
 
+def _ratio_of_medians(b: dict) -> float:
+    return b.get("ratio_of_medians") or max(b[r]["bolted"]["ratio"] for r in ("obs_read",
+                                                                              "obs_dropped"))
+
+
 def bolt_markdown(b: dict) -> str:
     """The bolt-overhead part of the section."""
     rows = []
@@ -310,7 +322,8 @@ def bolt_markdown(b: dict) -> str:
         table,
         "",
         f"Goal: bolted <= {BOLT_ENV_OVERHEAD_MAX:.2f}x bare in both readings — "
-        f"{b['ratio']:.3f}x (the larger ratio of medians): " + ("met" if met else "not met") + ".",
+        f"{b['ratio']:.3f}x (the larger of the two per-round medians; the larger ratio of "
+        f"medians: {_ratio_of_medians(b):.3f}x): " + ("met" if met else "not met") + ".",
     ])
 
 

@@ -318,6 +318,24 @@ def test_results_dir_smoke_default(monkeypatch):
     assert common.results_dir(smoke=True) == Path("/tmp/x")
 
 
+def test_bolt_overhead_figure_is_the_paired_per_round_median():
+    from benchmarks.env_throughput import _vs_bare
+
+    # the machine twice as slow in some rounds, and once between a round's two runs: the two
+    # medians land in different modes, while four rounds of five say 1.05x
+    bare = [0.1, 0.1, 0.2, 0.2, 0.1]
+    times = {"bare": bare, "bolted": [0.105, 0.105, 0.21, 0.21, 0.21]}
+    x = _vs_bare(times, "bolted")
+    assert x["ratio"] > 1.10 and x["round_ratio_median"] == pytest.approx(1.05)
+    b = {"obs_read": {"bare": {"seconds_median": 0.2}, "bolted": x},
+         "obs_dropped": {"bare": {"seconds_median": 0.1}, "bolted": x},
+         "num_envs": 8, "num_steps": 4, "rounds": 5, "ratio": x["round_ratio_median"]}
+    g = {g["id"]: g for g in common.goals_for("env_throughput", {"envs": {}, "ratio": None,
+                                                                   "bolt_overhead": b})}
+    assert g["bolt_env_overhead"]["met"] is True and "per round 1.050x" in g[
+        "bolt_env_overhead"]["figure"]
+
+
 def test_goal_entries_from_figures():
     r = {"envs": {"breakout-ball": {"steps_per_s_median": 3.0, "steps_per_s_min": 2.0,
                                     "steps_per_s_max": 4.0},
