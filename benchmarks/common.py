@@ -696,9 +696,16 @@ def _goal_env_vs_gymnax(r: dict[str, Any]) -> dict[str, Any]:
         return goal("env_vs_gymnax", "not measured (gymnax or breakout-ball missing)", None)
     lo = ours["steps_per_s_min"] / ref["steps_per_s_max"]
     hi = ours["steps_per_s_max"] / ref["steps_per_s_min"]
+    pair = r.get("pair")
+    if pair:  # taking turns: the median per-round ratio
+        per = pair["round_ratios"]
+        how = (f"median of {pair['rounds']} rounds taking turns, {min(per):.2f}–{max(per):.2f}x; "
+               f"ratio of medians {pair['ratio_of_medians']:.2f}x")
+    else:
+        how = f"range {lo:.2f}–{hi:.2f}x"
     return goal("env_vs_gymnax",
-                f"{r['ratio']:.2f}x ({ours['steps_per_s_median']:.3g} vs "
-                f"{ref['steps_per_s_median']:.3g} steps/s median; range {lo:.2f}–{hi:.2f}x; "
+                f"{r['ratio']:.2f}x ({how}; {ours['steps_per_s_median']:.3g} vs "
+                f"{ref['steps_per_s_median']:.3g} steps/s median apart; "
                 f"{r.get('num_envs')} envs x {r.get('num_steps')} steps)",
                 r["ratio"] >= ENV_VS_GYMNAX_RATIO, value=r["ratio"])
 

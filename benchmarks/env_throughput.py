@@ -9,7 +9,9 @@ the observation's construction, as a real policy network would need it; only the
 the done flags are stacked, so the figure measures the env and not memory traffic.
 
 Goals: ``breakout-ball`` >= 2x gymnax ``Breakout-MinAtar`` steps/s; the restraining bolt costs
-<= 1.10x the bare env in a raw rollout.
+<= 1.10x the bare env in a raw rollout. The goal pair is also timed taking turns (one rollout of
+each per round, the order alternating; 21 rounds, quick 7): its figure is the median per-round
+ratio, as the bolt's below.
 
 Bolt overhead: ``breakout-ball`` bare and behind the pipeline's bolt on its true task
 (``left_to_right``: goal reward 30, progress shaping, termination on acceptance), random actions
@@ -84,7 +86,10 @@ def obs_reading_random_policy(n_actions: int):
     return policy_fn
 
 
-def measure(env: Any, params: Any, num_envs: int, num_steps: int, repeats: int) -> dict:
+def obs_rollout(env: Any, params: Any, num_envs: int, num_steps: int
+                ) -> Callable[[jax.Array], Any]:
+    """Jitted ``key -> (reward sum, episodes ended)``: the throughput rollout, the random
+    policy reading the observation (:func:`obs_reading_random_policy`)."""
     policy = obs_reading_random_policy(env.action_space(params).n)
 
     @jax.jit
@@ -93,6 +98,24 @@ def measure(env: Any, params: Any, num_envs: int, num_steps: int, repeats: int) 
                              keep=("reward", "terminated", "truncated"))
         return tr["reward"].sum(), (tr["terminated"] | tr["truncated"]).sum()
 
+    return run
+
+
+def measure_goal_pair(ours: tuple[Any, Any], ref: tuple[Any, Any], num_envs: int,
+                      num_steps: int, rounds: int) -> dict:
+    """The goal pair's speed ratio, the two rollouts taking turns (:func:`take_turns`):
+    ``ratio`` is the median per-round ratio ``ref seconds / ours seconds``, beside the ratio
+    of the medians and every round's ratio."""
+    times = take_turns({"ours": obs_rollout(*ours, num_envs, num_steps),
+                        "ref": obs_rollout(*ref, num_envs, num_steps)}, rounds)
+    per = [r / o for o, r in zip(times["ours"], times["ref"], strict=True)]
+    return {"rounds": rounds, "round_ratios": per, "ratio": statistics.median(per),
+            "ratio_of_medians": statistics.median(times["ref"]) / statistics.median(
+                times["ours"])}
+
+
+def measure(env: Any, params: Any, num_envs: int, num_steps: int, repeats: int) -> dict:
+    run = obs_rollout(env, params, num_envs, num_steps)
     keys = iter(jax.random.split(jax.random.key(0), repeats + 2))
     t = repeat_timing(lambda: jax.block_until_ready(run(next(keys))), repeats=repeats, warmup=1)
     _, episodes = run(jax.random.key(1))
@@ -258,9 +281,11 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         )
     except ImportError:
         pass
-    ratio = ratio_step_env = None
+    ratio = ratio_step_env = pair = None
     if ENV_GOAL_OURS in rows and ENV_GOAL_REF in rows:
-        ratio = rows[ENV_GOAL_OURS]["steps_per_s_median"] / rows[ENV_GOAL_REF]["steps_per_s_median"]
+        pair = measure_goal_pair(make(ENV_GOAL_OURS), gymnax.make("Breakout-MinAtar"), num_envs,
+                                 num_steps, 2 if smoke else 7 if quick else 21)
+        ratio = pair["ratio"]
         ratio_step_env = (
             rows[ENV_GOAL_OURS]["step_env_steps_per_s"] / rows[ENV_GOAL_REF]["step_env_steps_per_s"]
         )
@@ -278,6 +303,7 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         "envs": rows,
         "goal": f"{ENV_GOAL_OURS} >= {ENV_VS_GYMNAX_RATIO:g}x {ENV_GOAL_REF} steps/s",
         "ratio": ratio,
+        "pair": pair,
         "ratio_step_env": ratio_step_env,
         "goal_met": None if ratio is None else bool(ratio >= ENV_VS_GYMNAX_RATIO),
         "bolt_overhead": bolt,
@@ -343,7 +369,13 @@ def markdown(result: dict, machine: dict) -> str:
     if result["ratio"] is None:
         verdict = "not measured (gymnax missing)"
     else:
-        verdict = f"ratio {result['ratio']:.2f}x: " + ("met" if result["goal_met"] else "not met")
+        pair = result.get("pair")
+        how = "" if not pair else (
+            f" (median per-round ratio, the pair taking turns over {pair['rounds']} rounds: "
+            f"{min(pair['round_ratios']):.2f}-{max(pair['round_ratios']):.2f}x; ratio of "
+            f"medians {pair['ratio_of_medians']:.2f}x)")
+        verdict = f"ratio {result['ratio']:.2f}x{how}: " + (
+            "met" if result["goal_met"] else "not met")
         verdict += (
             f" (bare transitions, no auto-reset and no policy: {result['ratio_step_env']:.2f}x)"
         )
