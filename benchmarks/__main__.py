@@ -63,6 +63,7 @@ BENCHMARKS = [
     "sample_efficiency",
     "craft_crm",
     "pipeline",
+    "fast_run",
     "noisy_learning",
     "continuous",
     "third_party",

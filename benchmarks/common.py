@@ -485,6 +485,9 @@ CONTINUOUS_SUCCESS = 0.9  # the brax learner's sampled success by the true DFA
 # sample efficiency (issue 22): success judged by the true DFA, within the original code's
 # budgets (its *_config.yaml nb_steps): game -> (expert, learner) env steps
 SAMPLE_SUCCESS = 0.95
+# benchmarks.fast_run: rbil run sapientino with the tabular learners, end to end
+FAST_RUN_MAX_S = 20.0
+FAST_RUN_SUCCESS = 0.95
 ORIGINAL_BUDGETS = {"sapientino": (75_000, 75_000), "minecraft": (30_000, 100_000),
                     "breakout": (75_000, 75_000)}
 # craft maps: the median normalised reward to reach, Toro Icarte's CRM's first step there
@@ -595,6 +598,10 @@ GOALS: list[tuple[str, str, str]] = [
     ("craft_crm_speed", "craft_crm",
      f"craft maps: q_crm >= {CRAFT_SPEEDUP_MIN:g}x the env steps/s of Toro Icarte's tabular CRM "
      "(his code run on the same machine)"),
+    ("fast_run", "fast_run",
+     f"`rbil run sapientino --expert-algo q_crm --learner-algo q_crm` <= {FAST_RUN_MAX_S:g} s "
+     f"end to end on the 2-core CPU (a first run: empty compile cache) at >= "
+     f"{FAST_RUN_SUCCESS:g} learner success by the true DFA"),
     ("quick_harness", "harness",
      f"`python -m benchmarks --quick` <= {QUICK_HARNESS_MAX_S / 60:g} min on the 2-core CPU, "
      "every module included"),
@@ -970,6 +977,17 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _goals_fast_run(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """From ``fast_run.json``: the cold runs' median wall time and the least success."""
+    if result_mode(r) == "smoke" or not r.get("rows"):
+        return [goal("fast_run", "not measured (smoke budgets)", None)]
+    figure = (f"median {r['cold_median_s']:.1f} s cold, {r['warm_median_s']:.1f} s warm "
+              f"(compile cache filled), {len(r['rows'])} seed(s); least learner success "
+              f"{r['min_success']:.3f}")
+    return [goal("fast_run", figure, r["cold_median_s"] <= FAST_RUN_MAX_S
+                 and r["min_success"] >= FAST_RUN_SUCCESS, value=r["cold_median_s"])]
+
+
 def _goals_harness(r: dict[str, Any]) -> list[dict[str, Any]]:
     """From ``harness.json`` (``python -m benchmarks``'s own record): met when a quick run of
     every module exited 0 within :data:`QUICK_HARNESS_MAX_S`."""
@@ -999,6 +1017,7 @@ GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "pipeline": _goals_pipeline,
     "presets": _goals_presets,
     "harness": _goals_harness,
+    "fast_run": _goals_fast_run,
 }
 
 

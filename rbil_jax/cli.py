@@ -18,6 +18,10 @@ Subcommands:
 - ``rbil show DFA.json [--dot]``.
 
 Errors from bad input print one clear line and exit with code 2, writing nothing.
+
+``rbil run`` and ``rbil sweep`` keep JAX's persistent compilation cache in
+``~/.cache/rbil_jax/xla`` (``$RBIL_COMPILE_CACHE`` names another folder, ``off`` turns it off),
+so a rerun, a resume or a sweep's later cells skip the compiles.
 """
 
 from __future__ import annotations
@@ -420,9 +424,47 @@ def _add_show(sub: Any) -> None:
     s.set_defaults(func=cmd_show)
 
 
+#: the compile cache's folder: ``$RBIL_COMPILE_CACHE`` (``off`` turns it off), else this under
+#: ``$XDG_CACHE_HOME`` (default ``~/.cache``)
+COMPILE_CACHE_ENV = "RBIL_COMPILE_CACHE"
+COMPILE_CACHE_SUBDIR = ("rbil_jax", "xla")
+
+
+def compile_cache_dir(environ: dict[str, str] | None = None) -> str | None:
+    """The folder of the persistent compile cache of ``rbil run`` / ``rbil sweep``, from the
+    environment (see :data:`COMPILE_CACHE_ENV`); ``None`` when turned off."""
+    import os
+
+    env = os.environ if environ is None else environ
+    chosen = env.get(COMPILE_CACHE_ENV)
+    if chosen is not None:
+        return None if chosen.strip().lower() in ("", "off", "0", "none") else chosen
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, *COMPILE_CACHE_SUBDIR)
+
+
+def use_compile_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache (:func:`compile_cache_dir`), so a run
+    compiles each program once per machine: a rerun, a resumed run or a sweep's later cells
+    load them. A cache already chosen (``JAX_COMPILATION_CACHE_DIR``, or by the caller) is
+    kept. Returns the folder in use, or ``None``."""
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return current
+    folder = compile_cache_dir()
+    if folder is not None:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    return folder
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.func in (cmd_run, cmd_sweep):
+        use_compile_cache()
     try:
         return args.func(args)
     except UsageError as e:

@@ -27,7 +27,9 @@ import jax  # noqa: E402
 
 _CACHE = os.environ.get("RBIL_TEST_JAX_CACHE",
                         os.path.join(tempfile.gettempdir(), "rbil_jax_test_cache"))
-if _CACHE != "off":
+if _CACHE == "off":
+    os.environ.setdefault("RBIL_COMPILE_CACHE", "off")  # the CLI's own cache stays off too
+else:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)  # for test subprocesses
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", _CACHE)

@@ -77,3 +77,51 @@ def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
     assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
 
 
+
+
+# --------------------------------------------------------------------------------------------
+# the persistent compile cache of rbil run / rbil sweep
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("environ, want", [
+    ({"RBIL_COMPILE_CACHE": "/c/x", "XDG_CACHE_HOME": "/xdg"}, "/c/x"),
+    ({"RBIL_COMPILE_CACHE": "off"}, None),
+    ({"RBIL_COMPILE_CACHE": "0"}, None),
+    ({"XDG_CACHE_HOME": "/xdg"}, "/xdg/rbil_jax/xla"),
+])
+def test_compile_cache_dir_from_the_environment(environ, want):
+    from rbil_jax.cli import compile_cache_dir
+
+    assert compile_cache_dir(environ) == want
+
+
+def test_compile_cache_default_is_under_home(monkeypatch, tmp_path):
+    from rbil_jax.cli import compile_cache_dir
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert compile_cache_dir({}) == str(tmp_path / ".cache" / "rbil_jax" / "xla")
+
+
+def test_run_and_sweep_turn_the_cache_on_and_keep_a_chosen_one(monkeypatch, tmp_path, capsys):
+    import jax
+
+    import rbil_jax.cli as cli
+
+    calls = []
+    monkeypatch.setattr(cli, "use_compile_cache", lambda: calls.append(1))
+    assert main(["run", "sapientino", "--task", "nope", "--out", str(tmp_path / "r")]) == 2
+    assert main(["sweep", "sapientino", "--tasks", "nope", "--out", str(tmp_path / "s")]) == 2
+    assert main(["show", str(tmp_path / "missing.json")]) == 2
+    assert len(calls) == 2 and not (tmp_path / "r").exists()
+    monkeypatch.undo()
+    before = jax.config.jax_compilation_cache_dir
+    monkeypatch.setenv("RBIL_COMPILE_CACHE", str(tmp_path / "cache"))
+    try:
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert cli.use_compile_cache() == str(tmp_path / "cache")
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "cache")
+        jax.config.update("jax_compilation_cache_dir", "/chosen")
+        assert cli.use_compile_cache() == "/chosen"  # a cache already chosen is kept
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
