@@ -54,8 +54,6 @@ PRESETS_BRAX: dict[str, dict[str, Any]] = {
 }
 
 
-
-
 @dataclasses.dataclass
 class ContinuousResult:
     """What :func:`train_continuous` returns.

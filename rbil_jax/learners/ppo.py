@@ -157,8 +157,6 @@ class PPOConfig(StepBudget):
         return 0 if self.polish is None else self.polish.updates(self.num_updates)
 
 
-
-
 def _check_ranges(c: PPOConfig) -> None:
     if not (np.isfinite(c.lr) and c.lr > 0):
         raise ValueError(f"lr must be a positive finite number, got {c.lr}")

@@ -83,10 +83,6 @@ class QCRMConfig(StepBudget):
         T.check_exploration(self)
 
 
-
-
-
-
 Config = QCRMConfig
 
 

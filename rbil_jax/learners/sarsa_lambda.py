@@ -81,10 +81,6 @@ class SarsaLambdaConfig(StepBudget):
             raise ValueError(f"trace_cutoff must be >= 0, got {self.trace_cutoff}")
 
 
-
-
-
-
 Config = SarsaLambdaConfig
 
 
