@@ -77,8 +77,6 @@ def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
     assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
 
 
-
-
 # --------------------------------------------------------------------------------------------
 # the persistent compile cache of rbil run / rbil sweep
 # --------------------------------------------------------------------------------------------
