@@ -184,24 +184,6 @@ def _step(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: Bolt
     return step
 
 
-def _update(config: QCRMConfig, env: Any, params: Any, lay: T.Layout, tables: BoltTables,
-            info_keys: tuple[str, ...]):
-    step = _step(config, env, params, lay, tables, info_keys)
-
-    def update(runner: RunnerState) -> tuple[RunnerState, dict[str, jax.Array]]:
-        key, d, keys = T.update_draws(runner.key, config.num_steps, config.num_envs,
-                                      lay.n_actions)
-        runner, steps = jax.lax.scan(step, runner, (d, keys))
-        metrics = {**T.episode_metrics(steps),
-                   "env_steps": config.batch_size * (runner.update + 1),
-                   "epsilon": steps["eps"].mean(), "td_error": steps["abs_delta"].mean(),
-                   "nonfinite": jnp.logical_not(jnp.all(jnp.isfinite(runner.q_table))),
-                   **{f"step_{k}": steps[f"step_{k}"] for k in info_keys}}
-        return runner.replace(key=key, update=runner.update + 1), metrics
-
-    return update
-
-
 def _init(config: QCRMConfig, env: Any, params: Any, lay: T.Layout):
     v_reset = jax.vmap(env.reset, in_axes=(0, None))
 
@@ -241,7 +223,9 @@ def make_train(config: QCRMConfig, env: Any, params: Any = None,
     params = env.default_params if params is None else params
     lay = T.layout(env, params)
     init = _init(config, env, params, lay)
-    update = _update(config, env, params, lay, bolted.tables, tuple(info_keys))
+    info_keys = tuple(info_keys)
+    update = T.table_update(config, lay, _step(config, env, params, lay, bolted.tables,
+                                               info_keys), info_keys)
     return Trainer(init=init, update=update, train=T.scan_train(init, update, config.num_updates),
                    network=None, policy=lambda runner: runner.q_table,
                    actor=lambda q, greedy=False: T.table_actor(env, q, greedy,

@@ -154,22 +154,6 @@ def _step(config: SarsaLambdaConfig, env: Any, params: Any, lay: T.Layout):
     return step
 
 
-def _update(config: SarsaLambdaConfig, env: Any, params: Any, lay: T.Layout):
-    step = _step(config, env, params, lay)
-
-    def update(runner: RunnerState) -> tuple[RunnerState, dict[str, jax.Array]]:
-        key, d, keys = T.update_draws(runner.key, config.num_steps, config.num_envs,
-                                      lay.n_actions)
-        runner, steps = jax.lax.scan(step, runner, (d, keys))
-        metrics = {**T.episode_metrics(steps),
-                   "env_steps": config.batch_size * (runner.update + 1),
-                   "epsilon": steps["eps"].mean(), "td_error": steps["abs_delta"].mean(),
-                   "nonfinite": jnp.logical_not(jnp.all(jnp.isfinite(runner.q_table)))}
-        return runner.replace(key=key, update=runner.update + 1), metrics
-
-    return update
-
-
 def _init(config: SarsaLambdaConfig, env: Any, params: Any, lay: T.Layout):
     v_reset = jax.vmap(env.reset, in_axes=(0, None))
 
@@ -208,7 +192,8 @@ def make_train(config: SarsaLambdaConfig, env: Any, params: Any = None) -> Train
     env = T.logged(env)
     params = env.default_params if params is None else params
     lay = T.layout(env, params)
-    init, update = _init(config, env, params, lay), _update(config, env, params, lay)
+    init = _init(config, env, params, lay)
+    update = T.table_update(config, lay, _step(config, env, params, lay))
     return Trainer(init=init, update=update, train=T.scan_train(init, update, config.num_updates),
                    network=None, policy=lambda runner: runner.q_table,
                    actor=lambda q, greedy=False: T.table_actor(env, q, greedy,

@@ -280,6 +280,31 @@ class TrainResult:
     metrics: dict[str, jax.Array]
 
 
+def table_update(config: Any, lay: Layout, step: Callable,
+                 info_keys: tuple[str, ...] = ()) -> Callable:
+    """``update(runner) -> (runner, metrics)``: ``config.num_steps`` calls of ``step`` in one
+    scan over the update's draws (:func:`update_draws`), for a learner whose runner carries
+    ``q_table``, ``key`` and ``update``. ``step(runner, (draws, key))`` returns the runner and
+    its per-step dict with ``eps``, ``abs_delta`` and the :func:`log_info` keys (and
+    ``step_<key>`` for each of ``info_keys``, returned whole as metrics).
+
+    Metrics: :func:`episode_metrics`, ``env_steps``, ``epsilon`` and ``td_error`` (means over
+    the update), ``nonfinite`` (any non-finite table entry)."""
+
+    def update(runner: Any) -> tuple[Any, dict[str, jax.Array]]:
+        key, d, keys = update_draws(runner.key, config.num_steps, config.num_envs,
+                                    lay.n_actions)
+        runner, steps = jax.lax.scan(step, runner, (d, keys))
+        metrics = {**episode_metrics(steps),
+                   "env_steps": config.batch_size * (runner.update + 1),
+                   "epsilon": steps["eps"].mean(), "td_error": steps["abs_delta"].mean(),
+                   "nonfinite": jnp.logical_not(jnp.all(jnp.isfinite(runner.q_table))),
+                   **{f"step_{k}": steps[f"step_{k}"] for k in info_keys}}
+        return runner.replace(key=key, update=runner.update + 1), metrics
+
+    return update
+
+
 def scan_train(init: Callable, update: Callable, num_updates: int) -> Callable:
     """``train(key) -> TrainResult``: ``init`` then ``num_updates`` updates in one scan."""
 
