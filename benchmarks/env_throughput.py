@@ -101,21 +101,21 @@ def obs_rollout(env: Any, params: Any, num_envs: int, num_steps: int
     return run
 
 
-def measure_goal_pair(ours: tuple[Any, Any], ref: tuple[Any, Any], num_envs: int,
-                      num_steps: int, rounds: int) -> dict:
-    """The goal pair's speed ratio, the two rollouts taking turns (:func:`take_turns`):
-    ``ratio`` is the median per-round ratio ``ref seconds / ours seconds``, beside the ratio
-    of the medians and every round's ratio."""
-    times = take_turns({"ours": obs_rollout(*ours, num_envs, num_steps),
-                        "ref": obs_rollout(*ref, num_envs, num_steps)}, rounds)
+def measure_goal_pair(ours: Callable[[jax.Array], Any], ref: Callable[[jax.Array], Any],
+                      rounds: int) -> dict:
+    """The goal pair's speed ratio, the two rollouts (:func:`obs_rollout`) taking turns
+    (:func:`take_turns`): ``ratio`` is the median per-round ratio ``ref seconds / ours
+    seconds``, beside the ratio of the medians and every round's ratio."""
+    times = take_turns({"ours": ours, "ref": ref}, rounds)
     per = [r / o for o, r in zip(times["ours"], times["ref"], strict=True)]
     return {"rounds": rounds, "round_ratios": per, "ratio": statistics.median(per),
             "ratio_of_medians": statistics.median(times["ref"]) / statistics.median(
                 times["ours"])}
 
 
-def measure(env: Any, params: Any, num_envs: int, num_steps: int, repeats: int) -> dict:
-    run = obs_rollout(env, params, num_envs, num_steps)
+def measure(run: Callable[[jax.Array], Any], num_envs: int, num_steps: int,
+            repeats: int) -> dict:
+    """Steps/s of ``run``, an :func:`obs_rollout` of ``num_envs`` x ``num_steps``."""
     keys = iter(jax.random.split(jax.random.key(0), repeats + 2))
     t = repeat_timing(lambda: jax.block_until_ready(run(next(keys))), repeats=repeats, warmup=1)
     _, episodes = run(jax.random.key(1))
@@ -240,8 +240,7 @@ def measure_bolt_overhead(num_envs: int, num_steps: int, rounds: int) -> dict:
     """The bolt's cost in a raw rollout (see the module docstring): for each reading
     (``obs_read``, ``obs_dropped``) the bare and bolted runs' times (and ``fluents_only``'s in
     ``obs_dropped``), their ratio of medians and per-round ratios; ``ratio`` is the larger of
-    the two readings' per-round median ratios (the goal's figure), ``ratio_of_medians`` the
-    larger of their ratios of medians."""
+    the two readings' per-round median ratios (the goal's figure)."""
     env, bolted, fluents_only, params = bolted_goal_env()
     out: dict[str, Any] = {"env": ENV_GOAL_OURS, "bolt": dict(BOLT_CONFIG), "num_envs": num_envs,
                            "num_steps": num_steps, "rounds": rounds}
@@ -256,7 +255,6 @@ def measure_bolt_overhead(num_envs: int, num_steps: int, rounds: int) -> dict:
                         **{n: _vs_bare(times, n) for n in runs if n != "bare"}}
     readings = ("obs_read", "obs_dropped")
     out["ratio"] = max(out[r]["bolted"]["round_ratio_median"] for r in readings)
-    out["ratio_of_medians"] = max(out[r]["bolted"]["ratio"] for r in readings)
     return out
 
 
@@ -265,9 +263,11 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
     num_envs, num_steps, repeats = (
         (32, 16, 2) if smoke else (512, 64, 3) if quick else (4096, 256, 5))
     rows: dict[str, dict] = {}
+    rollouts: dict[str, Callable[[jax.Array], Any]] = {}  # compiled once, timed twice
     for name in [ENV_GOAL_OURS] if smoke else registered_envs():  # smoke: the goal's pair only
         env, params = make(name)
-        rows[name] = measure(env, params, num_envs, num_steps, repeats)
+        rollouts[name] = obs_rollout(env, params, num_envs, num_steps)
+        rows[name] = measure(rollouts[name], num_envs, num_steps, repeats)
         rows[name]["step_env_steps_per_s"] = measure_step_env(
             env, params, num_envs, num_steps, repeats
         )
@@ -275,7 +275,8 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         import gymnax
 
         env, params = gymnax.make("Breakout-MinAtar")
-        rows[ENV_GOAL_REF] = measure(env, params, num_envs, num_steps, repeats)
+        rollouts[ENV_GOAL_REF] = obs_rollout(env, params, num_envs, num_steps)
+        rows[ENV_GOAL_REF] = measure(rollouts[ENV_GOAL_REF], num_envs, num_steps, repeats)
         rows[ENV_GOAL_REF]["step_env_steps_per_s"] = measure_step_env(
             env, params, num_envs, num_steps, repeats
         )
@@ -283,8 +284,8 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
         pass
     ratio = ratio_step_env = pair = None
     if ENV_GOAL_OURS in rows and ENV_GOAL_REF in rows:
-        pair = measure_goal_pair(make(ENV_GOAL_OURS), gymnax.make("Breakout-MinAtar"), num_envs,
-                                 num_steps, 2 if smoke else 7 if quick else 21)
+        pair = measure_goal_pair(rollouts[ENV_GOAL_OURS], rollouts[ENV_GOAL_REF],
+                                 2 if smoke else 7 if quick else 21)
         ratio = pair["ratio"]
         ratio_step_env = (
             rows[ENV_GOAL_OURS]["step_env_steps_per_s"] / rows[ENV_GOAL_REF]["step_env_steps_per_s"]
@@ -312,8 +313,8 @@ def run(quick: bool, smoke: bool = False, rounds: int | None = None) -> dict:
 
 
 def _ratio_of_medians(b: dict) -> float:
-    return b.get("ratio_of_medians") or max(b[r]["bolted"]["ratio"] for r in ("obs_read",
-                                                                              "obs_dropped"))
+    """The larger of the two readings' ratios of medians."""
+    return max(b[r]["bolted"]["ratio"] for r in ("obs_read", "obs_dropped"))
 
 
 def bolt_markdown(b: dict) -> str:

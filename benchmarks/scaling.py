@@ -49,7 +49,7 @@ from benchmarks.common import (
     results_file,
     write_result,
 )
-from benchmarks.env_throughput import measure
+from benchmarks.env_throughput import measure, obs_rollout
 
 NAME = "scaling"
 ENV = "breakout-ball"
@@ -157,7 +157,8 @@ def env_scaling(sz: dict[str, Any]) -> list[dict[str, Any]]:
     for label, (env, params) in (("bare", make(ENV)), ("bolt", bolted_env())):
         for n in sz["env_num_envs"]:
             with _Memory() as mem:
-                r = measure(env, params, n, sz["env_steps"], max(sz["repeats"], 2))
+                r = measure(obs_rollout(env, params, n, sz["env_steps"]), n, sz["env_steps"],
+                            max(sz["repeats"], 2))
             rows.append({"env": label, "num_envs": n, "num_steps": sz["env_steps"], **r,
                          **mem.as_dict()})
             print(f"env {label} n={n}: {r['steps_per_s_median']:.3g} steps/s", file=sys.stderr)
