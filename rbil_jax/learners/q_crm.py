@@ -226,7 +226,4 @@ def make_train(config: QCRMConfig, env: Any, params: Any = None,
     info_keys = tuple(info_keys)
     update = T.table_update(config, lay, _step(config, env, params, lay, bolted.tables,
                                                info_keys), info_keys)
-    return Trainer(init=init, update=update, train=T.scan_train(init, update, config.num_updates),
-                   network=None, policy=lambda runner: runner.q_table,
-                   actor=lambda q, greedy=False: T.table_actor(env, q, greedy,
-                                                               config.eval_epsilon))
+    return T.table_trainer(config, env, init, update)

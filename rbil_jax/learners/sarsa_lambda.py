@@ -194,7 +194,4 @@ def make_train(config: SarsaLambdaConfig, env: Any, params: Any = None) -> Train
     lay = T.layout(env, params)
     init = _init(config, env, params, lay)
     update = T.table_update(config, lay, _step(config, env, params, lay))
-    return Trainer(init=init, update=update, train=T.scan_train(init, update, config.num_updates),
-                   network=None, policy=lambda runner: runner.q_table,
-                   actor=lambda q, greedy=False: T.table_actor(env, q, greedy,
-                                                               config.eval_epsilon))
+    return T.table_trainer(config, env, init, update)

@@ -316,6 +316,18 @@ def scan_train(init: Callable, update: Callable, num_updates: int) -> Callable:
     return train
 
 
+def table_trainer(config: Any, env: Any, init: Callable, update: Callable) -> Any:
+    """The :class:`~rbil_jax.learners.ppo.Trainer` of a table learner: ``train`` by
+    :func:`scan_train`, no network, the policy its runner's ``q_table``, acting by
+    :func:`table_actor` (``config.eval_epsilon`` random actions when not greedy)."""
+    from rbil_jax.learners.ppo import Trainer
+
+    return Trainer(init=init, update=update, train=scan_train(init, update, config.num_updates),
+                   network=None, policy=lambda runner: runner.q_table,
+                   actor=lambda q, greedy=False: table_actor(env, q, greedy,
+                                                             config.eval_epsilon))
+
+
 def raw_key(key: jax.Array) -> jax.Array:
     """``key`` as raw ``uint32[2]`` data (typed keys converted)."""
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
