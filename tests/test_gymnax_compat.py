@@ -107,7 +107,8 @@ def test_throughput_benchmark_smoke():
     from benchmarks import env_throughput as bench
 
     env, params = rbil_jax.make("breakout-ball")
-    r = bench.measure(env, params, num_envs=8, num_steps=16, repeats=1)
+    r = bench.measure(bench.obs_rollout(env, params, 8, 16), num_envs=8, num_steps=16,
+                      repeats=1)
     assert r["steps_per_s_median"] > 0 and r["steps_per_s_min"] <= r["steps_per_s_max"]
     res = {"quick": True, "num_envs": 8, "num_steps": 16, "envs": {"breakout-ball": r},
            "ratio_step_env": None,
