@@ -42,28 +42,28 @@ def _codes(env, s, q: np.ndarray) -> np.ndarray:
 
 
 def _take(tree, index):
-    """Every leaf of ``tree`` indexed by ``index`` on its leading axis."""
+    """Every leaf of ``tree`` (host arrays) indexed by ``index`` on its leading axis: numpy, so
+    that a frontier of a new size costs no compile."""
     import jax
 
-    return jax.tree.map(lambda a: a[index], tree)
+    return jax.tree.map(lambda a: np.asarray(a)[index], tree)
 
 
 def shortest_accepting_path(env, params, dfa, start, step) -> list[int] | None:
     """The shortest action list from ``start`` (a ``BallState``) whose episode ``dfa`` accepts
     within ``params.max_steps_in_episode`` steps, or ``None`` when none exists.
 
-    ``step``: a jitted ``(states[N], actions int32[N]) -> (states, terminated bool[N])``."""
+    ``step``: a jitted ``(states[N], actions int32[N]) -> (states, terminated bool[N],
+    symbols int32[N])``, the symbol being the bitmask of the fluents true after the step."""
     import jax
-    import jax.numpy as jnp
 
     from rbil_jax.automata.dfa import is_sink
-    from rbil_jax.bolt import fluent_bits
 
     delta = np.asarray(dfa.transitions)
     accepting = np.asarray(dfa.accepting, bool)
     sink = is_sink(dfa)
     n_act = int(env.action_space(params).n)
-    front = jax.tree.map(lambda a: jnp.asarray(a)[None], start)
+    front = jax.tree.map(lambda a: np.asarray(a)[None], start)
     qs = np.array([int(dfa.initial)])
     seen = _codes(env, front, qs)
     levels: list[tuple[np.ndarray, np.ndarray]] = []  # per depth: (parent index, action)
@@ -75,10 +75,9 @@ def shortest_accepting_path(env, params, dfa, start, step) -> list[int] | None:
         pad = np.concatenate([np.repeat(np.arange(n), n_act),
                               np.zeros((1 << (m - 1).bit_length()) - m, np.int64)])
         states = _take(front, pad)
-        nxt, term = step(states, jnp.asarray(np.resize(actions, len(pad))))
+        nxt, term, sym = jax.device_get(step(states, np.resize(actions, len(pad))))
         nxt = _take(nxt, slice(0, m))
-        term = term[:m]
-        sym = np.asarray(fluent_bits(env.fluents(nxt)))
+        term, sym = term[:m], sym[:m]
         nq = delta[np.repeat(qs, n_act), sym]
         hit = np.flatnonzero(accepting[nq])
         if hit.size:  # a child accepts: walk the parents back
@@ -140,9 +139,11 @@ def run(quick: bool, smoke: bool = False) -> dict:
     if dfa.n_states >= 64:
         raise ValueError(f"the search packs DFA states in 6 bits; this DFA has {dfa.n_states}")
 
+    from rbil_jax.bolt import fluent_bits
+
     def one(s, a):
         _, s2, _, term, _ = env.step_env(jax.random.key(0), s, a, params)
-        return s2, term
+        return s2, term, fluent_bits(env.fluents(s2))
 
     step = jax.jit(jax.vmap(one))
     _, s0 = env.reset_env(jax.random.key(0), params)
