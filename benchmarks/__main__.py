@@ -1,7 +1,10 @@
 """Run every benchmark and regenerate benchmarks/RESULTS.md.
 
     python -m benchmarks            # full mode
-    python -m benchmarks --quick    # <= ~10 minutes on 2 cores, all benchmarks together
+    python -m benchmarks --quick    # <= 10 minutes on 2 cores, all benchmarks together: each
+                                    # module's path at sizes sized for that (XLA's full code
+                                    # generation); its figures check plumbing and timing, the
+                                    # goals are the full mode's
     python -m benchmarks --smoke    # tiny sizes, seconds each: checks each benchmark runs and
                                     # writes well-formed JSON (into $RBIL_BENCH_RESULTS_DIR or a
                                     # temporary folder, never benchmarks/results; XLA's

@@ -120,6 +120,20 @@ def replay_accepts(env, params, dfa, start, path: list[int]) -> bool:
     return bool(np.asarray(dfa.accepting)[q])
 
 
+def batched_step(env, params):
+    """The search's ``step``: jitted ``(states[N], actions int32[N]) -> (states, terminated
+    bool[N], symbols int32[N])``, the env's own ``step_env`` (deterministic: no key used)."""
+    import jax
+
+    from rbil_jax.bolt import fluent_bits
+
+    def one(s, a):
+        _, s2, _, term, _ = env.step_env(jax.random.key(0), s, a, params)
+        return s2, term, fluent_bits(env.fluents(s2))
+
+    return jax.jit(jax.vmap(one))
+
+
 def starts(env) -> list[tuple[int, int]]:
     """Every ``(ball_x, ball_dx)`` that ``reset`` can draw (module docstring)."""
     return [(x, dx) for x in range(env.width) for dx in (-1, 1)]
@@ -139,13 +153,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
     if dfa.n_states >= 64:
         raise ValueError(f"the search packs DFA states in 6 bits; this DFA has {dfa.n_states}")
 
-    from rbil_jax.bolt import fluent_bits
-
-    def one(s, a):
-        _, s2, _, term, _ = env.step_env(jax.random.key(0), s, a, params)
-        return s2, term, fluent_bits(env.fluents(s2))
-
-    step = jax.jit(jax.vmap(one))
+    step = batched_step(env, params)
     _, s0 = env.reset_env(jax.random.key(0), params)
     rows = []
     t0 = time.perf_counter()

@@ -16,7 +16,7 @@ same at ``novelty_coef = 4``.
 
     python -m benchmarks.ball_seeds            # 4 seeds x 4 configurations
     python -m benchmarks.ball_seeds --merge --configs preset   # rerun one, keep the others
-    python -m benchmarks.ball_seeds --quick    # 2 seeds, a fifth of the budgets
+    python -m benchmarks.ball_seeds --quick    # the preset, 2 seeds, 1/40 of its budget
     python -m benchmarks.ball_seeds --smoke    # the preset alone, tiny budgets (plumbing)
 """
 
@@ -73,11 +73,12 @@ def solved_starts(benv, env, params, network, policy) -> list[bool]:
 
 def runs_dir(key: str, quick: bool, smoke: bool, tmp: Path) -> Path:
     """The sweep folder of configuration ``key``: under ``$RBIL_BALL_SEEDS_DIR`` (default
-    ``runs/ball_seeds``), one per mode, so that a rerun resumes it; smoke runs under ``tmp``."""
-    if smoke:
+    ``runs/ball_seeds``), so that a rerun resumes it; smoke and quick runs (whose wall time is
+    what they measure) under ``tmp``."""
+    if smoke or quick:
         return tmp / key
     root = Path(os.environ.get("RBIL_BALL_SEEDS_DIR", "runs/ball_seeds"))
-    return root / f"{key}-{'quick' if quick else 'full'}"
+    return root / f"{key}-full"
 
 
 def cell_policy(cfg, folder: Path):
@@ -111,9 +112,9 @@ def run_config(key: str, seeds: list[int], quick: bool, smoke: bool, tmp: Path) 
     n = 64 if smoke else 1000
     if smoke:  # the quick budget (QUICK_PPO), with the polishing share
         overrides = {k: v for k, v in overrides.items() if k != "total_timesteps"}
-    elif quick:  # a fifth of the budget (plumbing and timing; not the figure)
+    elif quick:  # a fortieth of the budget (plumbing and timing; not the figure)
         steps = overrides.get("total_timesteps", ppo_config(ENV, {}, False).total_timesteps)
-        overrides = {**overrides, "total_timesteps": steps // 5}
+        overrides = {**overrides, "total_timesteps": steps // 40}
     # the whole budget: no early stop unless every episode of the window succeeds
     config = {"quick": smoke, "eval_episodes": n, "learner_ppo": overrides,
               "target_success": 1.0, "patience": 1.0}
@@ -148,12 +149,13 @@ def run_config(key: str, seeds: list[int], quick: bool, smoke: bool, tmp: Path) 
 def run(quick: bool, smoke: bool = False, keys: list[str] | None = None,
         stored: dict | None = None) -> dict:
     """``keys``: the configurations to run (default all; with ``smoke`` the preset alone, each
-    cell being a pipeline run that compiles its own programs); ``stored``: a stored result whose
+    cell being a pipeline run that compiles its own programs; with ``quick`` the preset alone);
+    ``stored``: a stored result whose
     configurations are kept (by label, with their own ``measured`` date) where not rerun."""
     seeds = [0, 1] if (quick or smoke) else [0, 1, 2, 3]
     fresh = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for key in keys or (["preset"] if smoke else list(CONFIGS)):
+        for key in keys or (["preset"] if smoke or quick else list(CONFIGS)):
             label = CONFIGS[key][0]
             print(f"== {ENV}: {label}, seeds {seeds}", flush=True)
             fresh[label] = run_config(key, seeds, quick, smoke, Path(tmp))

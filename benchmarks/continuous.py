@@ -14,7 +14,8 @@ goal's figure: env and start are deterministic, so the deterministic policy play
 ``benchmarks/results/continuous_learner.gif`` (episodes of its sampled policy).
 
     python -m benchmarks.continuous            # seeds 0, 1 (+ no-heads ablation) + pipeline
-    python -m benchmarks.continuous --quick    # seed 0 with the true bolt + pipeline
+    python -m benchmarks.continuous --quick    # seed 0 with the true bolt for 250k steps, and
+                                               # the pipeline at its quick budgets (timing)
     python -m benchmarks.continuous --smoke    # the smoke preset (plumbing only)
 """
 
@@ -60,14 +61,21 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
     }
 
 
-def run_pipeline(smoke: bool) -> dict:
+#: ``--quick``: the true-bolt run's overrides (sized for the quick harness; not the figure)
+QUICK_TRUE = {"num_timesteps": 250_000, "num_evals": 2}
+
+
+def run_pipeline(smoke: bool, quick: bool = False) -> dict:
+    """``rbil run sapientino --learner continuous`` (its quick budgets under ``smoke`` or
+    ``quick``)."""
     import shutil
 
     from rbil_jax.pipeline import imitate
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rep = imitate("sapientino", {"learner": "continuous", "quick": smoke}, out_dir=tmp,
+        rep = imitate("sapientino", {"learner": "continuous", "quick": smoke or quick},
+                      out_dir=tmp,
                       progress=print)
         wall = time.perf_counter() - t0
         gif = results_file("continuous_learner.gif", smoke)
@@ -97,14 +105,15 @@ def run(quick: bool, smoke: bool = False) -> dict:
     rows = []
     for s in seeds:
         print(f"== true bolt, seed {s}", flush=True)
-        rows.append(run_true(s, smoke, gif="continuous_rgb.gif" if s == 0 else None))
+        rows.append(run_true(s, smoke, QUICK_TRUE if quick else None,
+                             gif="continuous_rgb.gif" if s == 0 else None))
         print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
     if not (quick or smoke):
         print("== ablation: true bolt, seed 1, one shared output layer", flush=True)
         rows.append(run_true(1, smoke, {"dfa_heads": False}, "true bolt, no DFA heads"))
         print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
     print("== pipeline", flush=True)
-    rows.append(run_pipeline(smoke))
+    rows.append(run_pipeline(smoke, quick))
     return {"quick": quick, "smoke": smoke, "rows": rows}
 
 

@@ -24,7 +24,7 @@ records dfa-identify's version, not its path. AALpy is a dev dependency of the p
 
 Run from the repository root::
 
-    python -m benchmarks.dfa_learning --quick              # 200 traces, few targets
+    python -m benchmarks.dfa_learning --quick              # 200 traces, 1 formula + 2 random
     python -m benchmarks.dfa_learning                      # everything
     python -m benchmarks.dfa_learning --targets random     # random DFAs only (no compiler)
     python -m benchmarks.dfa_learning --smoke              # 2 targets, 200 traces (seconds)
@@ -160,7 +160,7 @@ def make_targets(which: str, quick: bool, smoke: bool = False) -> list[dict[str,
     if which in ("all", "formulas"):
         from rbil_jax.automata.logic import compile_ldlf, compile_ltlf
 
-        names = list(FORMULA_TARGETS)[: 1 if smoke else 2 if quick else None]
+        names = list(FORMULA_TARGETS)[: 1 if quick or smoke else None]
         for name in names:
             formula, logic, fluents, source = _task_formula(*FORMULA_TARGETS[name])
             fn = compile_ltlf if logic == "ltlf" else compile_ldlf

@@ -28,7 +28,7 @@ chunks, so kills land between checkpoints too) and the persistent JAX compilatio
 (``$JAX_COMPILATION_CACHE_DIR``, default a folder in the system's temporary folder).
 
     python -m benchmarks.kill_resume            # 21 kills (3 chains of 7)
-    python -m benchmarks.kill_resume --quick    # 7 kills
+    python -m benchmarks.kill_resume --quick    # 3 kills
     python -m benchmarks.kill_resume --smoke    # 1 kill
     python -m benchmarks.kill_resume --kills 40 --seed 5 --game sapientino
 """
@@ -512,13 +512,13 @@ def run(kills: int, game: str = "sapientino", seed: int = 3, kill_seed: int = 0,
 def main() -> int:
     from benchmarks.common import bench_parser, write_result
 
-    p = bench_parser(__doc__, NAME, quick_help="7 kills", smoke_help="1 kill (harness check)")
+    p = bench_parser(__doc__, NAME, quick_help="3 kills", smoke_help="1 kill (harness check)")
     p.add_argument("--kills", type=int, default=None, help="kills in all (default 21)")
     p.add_argument("--game", default="sapientino")
     p.add_argument("--seed", type=int, default=3, help="the runs' seed")
     p.add_argument("--kill-seed", type=int, default=0, help="the seed of the kill moments")
     a = p.parse_args()
-    kills = a.kills or (1 if a.smoke else 7 if a.quick else 21)
+    kills = a.kills or (1 if a.smoke else 3 if a.quick else 21)
     result = run(kills, a.game, a.seed, a.kill_seed, a.quick, a.smoke)
     write_result(NAME, result, markdown(result), smoke=a.smoke)
     print(markdown(result))

@@ -28,7 +28,7 @@ The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the wh
     python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
     python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
     python -m benchmarks.noisy_learning --learner-success --merge --games breakout --seeds 0
-    python -m benchmarks.noisy_learning --quick               # seed 0 of each game
+    python -m benchmarks.noisy_learning --quick               # as --smoke, XLA's full codegen
     python -m benchmarks.noisy_learning --smoke               # quick budgets, sapientino
 """
 
@@ -237,27 +237,28 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
     on the first seed of each game."""
-    games = games or (["sapientino"] if smoke else GAMES)
+    small = quick or smoke  # sized for the quick harness: sapientino's quick-budget traces
+    games = games or (["sapientino"] if small else GAMES)
     seeds = seeds if seeds is not None else ([0] if quick or smoke else [0, 1, 2])
-    noise = noise or ([0.0, 0.1] if smoke else NOISE)
+    noise = noise or ([0.0, 0.1] if small else NOISE)
     cache = Path(cache) if cache is not None else results_dir(smoke) / "cache"
     rows, sets, ls, cmd = [], [], [], pretty_command(_command())
     for g in games if sets_on else []:
         for s in seeds:
-            entry = noisy_cache.collected(g, s, quick=smoke, cache=cache)
+            entry = noisy_cache.collected(g, s, quick=small, cache=cache)
             sets.append({k: entry[k] for k in ("game", "seed", "task", "stats", "expert_success",
                                                 "expert_env_steps", "expert_s", "collect_s")}
                         | {"command": cmd})
-            rows += [r | {"command": cmd} for r in run_game(entry, smoke, noise)]
+            rows += [r | {"command": cmd} for r in run_game(entry, small, noise)]
     result = {"quick": quick, "smoke": smoke, "noise_levels": noise, "rows": rows,
               "trace_sets": sets, "stability": stability_table(rows), "timing": None,
               "learner_success": ls}
     if timing_on and "sapientino" in games and 0 in seeds:
-        entry = noisy_cache.collected("sapientino", 0, quick=smoke, cache=cache)
-        result["timing"] = timing(entry, 1 if smoke else TIMING_REPEATS) | {"command": cmd}
+        entry = noisy_cache.collected("sapientino", 0, quick=small, cache=cache)
+        result["timing"] = timing(entry, 1 if small else TIMING_REPEATS) | {"command": cmd}
     for g in games if success else []:
-        entry = noisy_cache.collected(g, seeds[0], quick=smoke, cache=cache)
-        ls.append(learner_success(entry, smoke) | {"command": cmd})
+        entry = noisy_cache.collected(g, seeds[0], quick=small, cache=cache)
+        ls.append(learner_success(entry, small) | {"command": cmd})
         print(ls[-1], flush=True)
     return result
 
@@ -437,7 +438,7 @@ def _load(path: Path) -> dict[str, Any]:
 
 
 def main() -> None:
-    p = bench_parser(__doc__, NAME, quick_help="seed 0 of each game",
+    p = bench_parser(__doc__, NAME, quick_help="as --smoke, with XLA's full code generation",
                      smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%")
     p.add_argument("--games", nargs="+", choices=GAMES, default=None)
     p.add_argument("--seeds", nargs="+", type=int, default=None)

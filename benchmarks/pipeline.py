@@ -14,7 +14,8 @@ counterexample shown; when the learner trained on it succeeds by the learned DFA
 one, it exploited a shortcut.
 
     python -m benchmarks.pipeline                    # all games, full configuration table
-    python -m benchmarks.pipeline --quick            # sapientino only, default config + table
+    python -m benchmarks.pipeline --quick            # sapientino only, quick budgets + table
+                                                     # (its DFAs learned; no learner trained)
     python -m benchmarks.pipeline --smoke            # quick budgets (plumbing only)
     python -m benchmarks.pipeline --games minecraft --task make_axe
     # add entries to the existing results (same game and task: replaced), e.g. the craft tasks
@@ -67,7 +68,7 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
     from rbil_jax.automata.traces import TraceSet
     from rbil_jax.pipeline import ImitationConfig, imitate, stages
 
-    cfg = ImitationConfig(game=game, task=task, quick=smoke)
+    cfg = ImitationConfig(game=game, task=task, quick=smoke or quick)
     t0 = time.perf_counter()
     report = imitate(cfg, progress=print, artifacts=False)
     wall = time.perf_counter() - t0
@@ -120,7 +121,9 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
         t_learn = time.perf_counter() - t1
         rep = dfa_report(dfa, true_dfa, held, info)
         verdict = next((v for prev, v in trained if _same(prev, dfa)), None)
-        if verdict is None:
+        if verdict is None and quick:  # sized for the quick harness: the DFAs, no learners
+            verdict = {"success_true_dfa": None, "train_s": None, "success_learned_dfa": None}
+        elif verdict is None:
             lcfg = dataclasses.replace(cfg, algorithm=algorithm, oracle=oracle, prefixes=prefixes)
             t2 = time.perf_counter()
             r2 = imitate(lcfg, learned_dfa=dfa, artifacts=False)
@@ -142,7 +145,8 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
             **verdict,
         })
         print(f"  {label}: {dfa.n_states} states, equivalent {rep['equivalent']}, "
-              f"learner success (true DFA) {verdict['success_true_dfa']:.3f}", flush=True)
+              f"learner success (true DFA) {_fmt(verdict['success_true_dfa'], '.3f')}",
+              flush=True)
     out["configs"] = rows
     return out
 
@@ -244,8 +248,8 @@ def markdown(result: dict) -> str:
                 {True: "yes", False: "no", None: "-"}[c.get("equivalent_until_accept")],
                 "-" if c["equivalent"] else word(cex),
                 "-" if c["heldout_accuracy"] is None else f"{c['heldout_accuracy']:.3f}",
-                f"{c['success_true_dfa']:.3f}", f"{c['success_learned_dfa']:.3f}",
-                f"{c['learn_s']:.2f}", f"{c['train_s']:.0f}",
+                _fmt(c["success_true_dfa"], ".3f"), _fmt(c["success_learned_dfa"], ".3f"),
+                f"{c['learn_s']:.2f}", _fmt(c["train_s"], ".0f"),
             ])
         lines.append(md_table(
             ["configuration", "states", "≡ true", "≡ true up to acceptance",
@@ -253,6 +257,11 @@ def markdown(result: dict) -> str:
              "held-out acc.", "learner success (true DFA)", "learner success (learned DFA)",
             "learn s", "learner s"], rows))
     return "\n".join(lines)
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    """``x`` formatted, or ``-`` where undefined (a quick run trains no table learner)."""
+    return "-" if x is None else format(x, spec)
 
 
 def main() -> None:

@@ -76,6 +76,7 @@ NAME = "ppo_throughput"
 # rounds of the three runs: this 2-core VM's speed drifts by up to 20% between minutes, so
 # an odd number well above 3 for the medians
 REPEATS = 9
+QUICK_REPEATS = 5  # --quick: rounds sized for the quick harness
 
 CONFIG = dict(
     num_envs=64, num_steps=128, update_epochs=4, num_minibatches=8, lr=5e-3, gamma=0.99,
@@ -396,16 +397,20 @@ def _baseline_lines(result: dict) -> list[str]:
 
 
 def main() -> None:
-    ap = bench_parser(__doc__, NAME, quick_help="1e5 env steps instead of 1e6",
+    ap = bench_parser(__doc__, NAME, quick_help=f"1e5 env steps instead of 1e6, {QUICK_REPEATS} "
+                      "rounds",
                       smoke_help="2 updates, 1 repeat (harness check)")
-    ap.add_argument("--repeats", type=int, default=REPEATS,
-                    help=f"rounds of the three runs (default {REPEATS})")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help=f"rounds of the three runs (default {REPEATS}; --quick "
+                         f"{QUICK_REPEATS})")
     add_competitor_option(ap, PUREJAXRL)
     add_competitor_option(ap, PUREJAXRL_PYTHON)
     add_competitor_option(ap, BASELINE)
     args = ap.parse_args()
     result = run(args.quick, args.purejaxrl, args.purejaxrl_python, smoke=args.smoke,
-                 repeats=args.repeats, baseline_tree=args.baseline_tree)
+                 repeats=(QUICK_REPEATS if args.quick else REPEATS) if args.repeats is None
+                 else args.repeats,
+                 baseline_tree=args.baseline_tree)
     md = markdown(result)
     write_result(NAME, result, md)
     print(md)

@@ -8,7 +8,7 @@ greedy). Figures: success, env steps, wall time (compile included). The ablation
 ``sapientino-diff`` and ``minecraft-diff`` with each option off in turn.
 
     python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
-    python -m benchmarks.presets --quick    # sapientino-diff and minecraft-diff presets only
+    python -m benchmarks.presets --quick    # the sapientino-diff preset only
     python -m benchmarks.presets --smoke    # tiny budgets (plumbing only)
     python -m benchmarks.presets --merge --envs breakout-ball   # rerun one preset, keep the
                                             # stored rows (and ablation) of the others
@@ -66,7 +66,7 @@ def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
     ``previous``: a stored result whose preset rows not rerun, and ablation, are kept."""
     rows, ablation = [], []
     only = envs
-    envs = envs or (["sapientino-diff", "minecraft-diff"] if quick else list(ENVS))
+    envs = envs or (["sapientino-diff"] if quick else list(ENVS))
     for env_name in envs:
         print(f"== preset {env_name}", flush=True)
         rows.append(run_one(env_name, {}, smoke))

@@ -15,7 +15,8 @@ Curves: one plot per game, budgets marked. Wall time: training only (compile inc
 seeds together.
 
     python -m benchmarks.sample_efficiency            # 6 envs x 3 learners x 3 seeds
-    python -m benchmarks.sample_efficiency --quick    # 2 seeds, few checkpoints, PPO <= 400k
+    python -m benchmarks.sample_efficiency --quick    # sapientino-diff, 2 seeds, few checkpoints,
+                                                      # PPO <= 400k (--envs: others too)
     python -m benchmarks.sample_efficiency --smoke    # sapientino-omni, tiny budgets
     python -m benchmarks.sample_efficiency --merge --envs breakout-ball   # rerun one env
 """
@@ -45,8 +46,8 @@ ENVS = {  # env -> (game, role)
     "breakout-bullets": ("breakout", "expert"), "breakout-ball": ("breakout", "learner"),
 }
 LEARNERS = ("ppo", "sarsa_lambda", "q_crm")
-# evaluation points per mode, as multiples of the original budget (each evaluation compiles
-# its rollout: quick keeps few); tabular learners train to the last, PPO to its capped preset
+# evaluation points per mode, as multiples of the original budget; tabular learners train to
+# the last, PPO to its capped preset
 POINTS = {
     "smoke": {"tabular": (1.0,), "ppo": (1.0,)},
     "quick": {"tabular": (0.25, 0.5, 1.0, 2.0), "ppo": (1.0, 2.0, 4.0)},
@@ -107,24 +108,29 @@ def make_trainer(algo: str, cfg: Any, benv: Any, params: Any):
     return make_train(algo, cfg, benv, params)
 
 
-def evaluate_seeds(trainer, policies, benv, params, dfa, episodes: int, key) -> np.ndarray:
-    """``float[S]``: the success rate of each seed's actor (``policies`` stacked over seeds),
-    judged by the true DFA, all seeds' episodes in one :func:`rbil_jax.pipeline.rollout
-    .rollout` (judged with :func:`~rbil_jax.pipeline.rollout.judge`, as ``evaluate`` does)."""
+def seeds_evaluator(trainer, benv, params, dfa, seeds: int, episodes: int):
+    """``evaluate(policies, key) -> float[S]``: the success rate of each seed's actor
+    (``policies`` stacked over ``seeds``), judged by the true DFA, all seeds' episodes in one
+    rollout (:func:`rbil_jax.pipeline.rollout.rollout_fn`: compiled once, the policies an
+    argument, so every checkpoint reuses it; judged with
+    :func:`~rbil_jax.pipeline.rollout.judge`, as ``evaluate`` does)."""
     import jax
 
     from rbil_jax.pipeline import rollout as ro
 
-    seeds = jax.tree.leaves(policies)[0].shape[0]
-
-    def act(k, obs):
+    def act(policies, k, obs):
         obs = obs.reshape((seeds, episodes) + obs.shape[1:])
         ks = jax.random.split(k, seeds)
         a = jax.vmap(lambda p, kk, o: trainer.actor(p, False)(kk, o))(policies, ks, obs)
         return a.reshape(-1)
 
-    eps = ro.rollout(benv, params, act, key, seeds * episodes)
-    return ro.judge(eps, dfa, benv.fluent_names).reshape(seeds, episodes).mean(axis=1)
+    run = ro.rollout_fn(benv, params, act, seeds * episodes)
+
+    def evaluate(policies, key) -> np.ndarray:
+        eps = run(key, policies)
+        return ro.judge(eps, dfa, benv.fluent_names).reshape(seeds, episodes).mean(axis=1)
+
+    return evaluate
 
 
 def run_one(env_name: str, algo: str, mode: str) -> dict[str, Any]:
@@ -142,6 +148,7 @@ def run_one(env_name: str, algo: str, mode: str) -> dict[str, Any]:
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     runner = jax.jit(jax.vmap(trainer.init))(keys)
     batch = cfg.env_steps // cfg.num_updates
+    evaluate = seeds_evaluator(trainer, benv, params, dfa, seeds, episodes)
     steps, success, train_s, done = [], [], 0.0, 0
     for p in points:
         t0 = time.perf_counter()
@@ -151,8 +158,7 @@ def run_one(env_name: str, algo: str, mode: str) -> dict[str, Any]:
         jax.block_until_ready(runner)
         train_s += time.perf_counter() - t0
         policies = jax.vmap(trainer.policy)(runner)
-        rate = evaluate_seeds(trainer, policies, benv, params, dfa, episodes,
-                              jax.random.PRNGKey(1000 + done))
+        rate = evaluate(policies, jax.random.PRNGKey(1000 + done))
         steps.append(done * batch)
         success.append([float(x) for x in rate])
         print(f"  {env_name} {algo}: {done * batch:>9,} steps  success "
@@ -180,7 +186,8 @@ def _plain(v: Any) -> Any:
 def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
         previous: dict | None = None) -> dict:
     mode = "smoke" if smoke else ("quick" if quick else "full")
-    names = envs or (["sapientino-omni"] if smoke else list(ENVS))
+    names = envs or (["sapientino-omni"] if smoke else ["sapientino-diff"] if quick
+                     else list(ENVS))
     fresh = {}
     for env_name in names:
         print(f"== {env_name}", flush=True)

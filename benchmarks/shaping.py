@@ -5,7 +5,7 @@ success over training (true DFA = the training bolt here) per seed, and a plot
 ``benchmarks/results/shaping.png``.
 
     python -m benchmarks.shaping            # 2 variants x 3 shapings x 2 seeds, presets' budgets
-    python -m benchmarks.shaping --quick    # omni only, 1 seed
+    python -m benchmarks.shaping --quick    # omni only, 1 seed, 200k steps (timing; not the figure)
     python -m benchmarks.shaping --smoke    # tiny budgets (plumbing only)
 """
 
@@ -24,6 +24,7 @@ MODES = ("none", "potential", "progress")
 #: the fixed budget of each env's runs (the presets' maxima are longer: the pipeline stops
 #: them when success stops rising; this comparison runs every mode for the same steps)
 STEPS = {"sapientino-omni": 1_000_000, "sapientino-diff": 2_000_000}
+QUICK_STEPS = 200_000  # --quick: every mode on omni for this many steps (sized for the harness)
 
 
 def run_one(env_name: str, mode: str, seeds: int, steps: int | None, smoke: bool) -> dict:
@@ -35,7 +36,9 @@ def run_one(env_name: str, mode: str, seeds: int, steps: int | None, smoke: bool
     cfg = ImitationConfig(game="sapientino", shaping=mode, quick=smoke)
     _, dfa = stages.true_task(cfg)
     env, params = make(env_name)
-    pcfg = ppo_config(env_name, {"total_timesteps": steps or STEPS[env_name]}, smoke)
+    # smoke: the quick budget (QUICK_PPO) as it is; else ``steps``, or the env's fixed budget
+    over = {} if smoke else {"total_timesteps": steps or STEPS[env_name]}
+    pcfg = ppo_config(env_name, over, smoke)
     benv = stages.bolted(env, dfa, cfg, pcfg.gamma)
     train = jax.jit(jax.vmap(make_train(pcfg, benv, params).train))
     t0 = time.perf_counter()
@@ -58,7 +61,7 @@ def run(quick: bool, smoke: bool = False) -> dict:
     for env_name in envs:
         for mode in MODES:
             print(f"== {env_name} / {mode}", flush=True)
-            rows.append(run_one(env_name, mode, seeds, None, smoke))
+            rows.append(run_one(env_name, mode, seeds, QUICK_STEPS if quick else None, smoke))
             print(f"   final success per seed {np.round(rows[-1]['final_success'], 3)}",
                   flush=True)
     out = {"quick": quick, "smoke": smoke, "runs": rows}

@@ -13,6 +13,8 @@ same navix env, and the two DoorKey variants with their labeller and one-hot obs
 
     python -m benchmarks.third_party                       # both games + throughput
     python -m benchmarks.third_party --games doorkey --merge  # rerun one game, keep the other
+    python -m benchmarks.third_party --quick               # minatar-breakout at its quick budgets,
+                                                           # 2 rounds of throughput (timing)
     python -m benchmarks.third_party --smoke               # tiny throughput only (plumbing)
 """
 
@@ -121,17 +123,19 @@ def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
 def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
         stored: dict | None = None) -> dict[str, Any]:
     """The games' rows (``games``, default all; none with ``smoke``: their quick runs are the
-    slow tests') and the throughput (``None`` without navix, the envs extra)."""
+    slow tests'; with ``quick`` minatar-breakout at its quick budgets) and the throughput
+    (``None`` without navix, the envs extra)."""
     import importlib.util
 
-    chosen = ([] if smoke else list(GAMES)) if games is None else games
-    rows = [run_game(g, smoke) for g in chosen]
+    default = [] if smoke else ["minatar-breakout"] if quick else list(GAMES)
+    chosen = default if games is None else games
+    rows = [run_game(g, smoke or quick) for g in chosen]
     kept = [r for r in (stored or {}).get("runs", []) if r["game"] not in chosen]
     rows = sorted(kept + rows, key=lambda r: list(GAMES).index(r["game"]))
     if stored is not None and "doorkey" not in chosen:
         tp = stored["throughput"]
     else:
-        tp = throughput(smoke) if importlib.util.find_spec("navix") else None
+        tp = throughput(smoke, 2 if quick else 5) if importlib.util.find_spec("navix") else None
     return {"quick": quick, "smoke": smoke, "runs": rows, "throughput": tp}
 
 

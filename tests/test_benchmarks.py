@@ -413,7 +413,7 @@ def test_ball_ceiling_search_matches_a_plain_bfs():
     dfa = left_to_right_task(env.cols).dfa()
     delta, acc, sink = np.asarray(dfa.transitions), np.asarray(dfa.accepting), is_sink(dfa)
     one = jax.jit(lambda s, a: env.step_env(jax.random.key(0), s, a, params))
-    batched = jax.jit(jax.vmap(lambda s, a: one(s, a)[1:4:2]))
+    batched = bc.batched_step(env, params)
     _, s0 = env.reset_env(jax.random.key(0), params)
 
     def plain(start):

@@ -253,3 +253,35 @@ def test_a_craft_task_runs_end_to_end():
     assert set(rep.learned_dfa.fluents) == {"wood", "grass", "iron", "toolshed", "workbench",
                                             "factory", "gold", "gem"}
     assert 0.0 <= rep["learner.success_rate"] <= 1.0
+
+
+def test_rollout_fn_compiles_once_for_every_parameter_set_of_its_actor():
+    """``rollout_fn`` takes the actor's parameters as an argument of the compiled program: a
+    second parameter set traces nothing again, and each set plays exactly the episodes
+    ``rollout`` plays with those parameters closed over."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from rbil_jax.pipeline import rollout as ro
+
+    env, params = make("sapientino-omni")
+    n_act = int(env.action_space(params).n)
+    traced = []
+
+    def act(logits, key, obs):
+        traced.append(1)
+        return jax.random.categorical(key, jnp.broadcast_to(logits, (obs.shape[0], n_act)))
+
+    run, key = ro.rollout_fn(env, params, act, 8), jax.random.PRNGKey(5)
+    sets = [jnp.zeros(n_act), 3.0 * jnp.arange(n_act, dtype=jnp.float32)]
+    got = [run(key, sets[0])]
+    traces_after_first = len(traced)
+    got.append(run(key, sets[1]))
+    assert len(traced) == traces_after_first > 0
+    for logits, eps in zip(sets, got, strict=True):
+        want = ro.rollout(env, params, lambda k, o, z=logits: act(z, k, o), key, 8)
+        np.testing.assert_array_equal(eps.fluents, want.fluents)
+        np.testing.assert_array_equal(eps.lengths, want.lengths)
+        np.testing.assert_array_equal(eps.returns, want.returns)
+    assert not np.array_equal(got[0].fluents, got[1].fluents)  # the parameters do matter

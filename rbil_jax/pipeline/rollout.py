@@ -2,8 +2,9 @@
 
 :func:`rollout` plays ``n`` single episodes (no auto-reset) in one jitted, vmapped loop that
 stops when every episode has ended; trace collection, the held-out traces, evaluation and the
-GIF all use it. :func:`judge` runs a DFA over the episodes' fluents, and :func:`judged` is the
-one result schema of "roll out and judge by a DFA", for every learner.
+GIF all use it (:func:`rollout_fn`: the same, compiled once for many parameter sets).
+:func:`judge` runs a DFA over the episodes' fluents, and :func:`judged` is the one result schema
+of "roll out and judge by a DFA", for every learner.
 """
 
 from __future__ import annotations
@@ -64,11 +65,26 @@ def rollout(
     ``step_env``, no auto-reset), in one jitted, vmapped ``while_loop`` that ends when every
     episode has ended (terminated or truncated) or after ``max_steps`` (default
     :func:`horizon`) steps. Each step splits the key into ``(key, k_act, k_step)``; ``act``
-    gets ``k_act`` and the flattened observations.
+    gets ``k_act`` and the flattened observations. One call compiles once; to roll out the
+    same actor with other parameters without compiling again, use :func:`rollout_fn`.
 
     Returns:
       :class:`Episodes`.
     """
+    run = rollout_fn(env, params, lambda _, k, obs: act(k, obs), n_episodes, max_steps,
+                     keep_states)
+    return run(key, None)
+
+
+def rollout_fn(
+    env: Any, params: Any, act: Callable[[Any, jax.Array, jax.Array], jax.Array],
+    n_episodes: int, max_steps: int | None = None, keep_states: bool = False,
+) -> Callable[[jax.Array, Any], Episodes]:
+    """:func:`rollout` compiled once for an actor ``act(act_params, key, obs [N, D])`` whose
+    parameters (any pytree, e.g. a policy's weights) are an argument of the compiled program,
+    not constants in it: the returned ``run(key, act_params) -> Episodes`` compiles on its
+    first call and reuses that program for every later ``act_params`` of the same shapes
+    (checkpoints of one training, seeds of a sweep)."""
     n, steps = int(n_episodes), int(horizon(params) if max_steps is None else max_steps)
     k = len(env.fluent_names)
     v_reset = jax.vmap(env.reset_env, in_axes=(0, None))
@@ -81,7 +97,7 @@ def rollout(
 
     def body(c: dict) -> dict:
         key, k_act, k_step = jax.random.split(c["key"], 3)
-        action = act(k_act, c["obs"])
+        action = act(c["act_params"], k_act, c["obs"])
         obs, state, reward, term, info = v_step(jax.random.split(k_step, n), c["state"],
                                                 action, params)
         active = jnp.logical_not(c["done"])
@@ -93,31 +109,38 @@ def rollout(
             obs=keep(active, flat(obs, 1), c["obs"]), state=state, key=key, t=c["t"] + 1,
             done=jnp.logical_or(c["done"], ended), ret=c["ret"] + jnp.where(active, r, 0.0),
             length=c["length"] + active.astype(jnp.int32), fl=c["fl"].at[c["t"]].set(fl),
+            act_params=c["act_params"],
         )
         if keep_states:
             out["states"] = _put(c["states"], c["t"] + 1, state)
         return out
 
     @jax.jit
-    def run(key: jax.Array) -> dict:
+    def run(key: jax.Array, act_params: Any) -> dict:
         key, k_reset = jax.random.split(key)
         obs, state = v_reset(jax.random.split(k_reset, n), params)
         carry = dict(obs=flat(obs, 1), state=state, key=key, t=jnp.int32(0),
                      done=jnp.zeros(n, bool), ret=jnp.zeros(n, jnp.float32),
-                     length=jnp.zeros(n, jnp.int32), fl=jnp.zeros((steps, n, k), bool))
+                     length=jnp.zeros(n, jnp.int32), fl=jnp.zeros((steps, n, k), bool),
+                     act_params=act_params)
         if keep_states:
             carry["states"] = _put(jax.tree.map(
                 lambda x: jnp.zeros((steps + 1,) + x.shape, x.dtype), state), 0, state)
-        return jax.lax.while_loop(
+        out = jax.lax.while_loop(
             lambda c: jnp.logical_and(c["t"] < steps, jnp.logical_not(jnp.all(c["done"]))),
             body, carry)
+        del out["act_params"]
+        return out
 
-    c = jax.device_get(run(key))
-    return Episodes(
-        fluents=np.swapaxes(np.asarray(c["fl"], bool), 0, 1),
-        lengths=np.asarray(c["length"], np.int32), returns=np.asarray(c["ret"], np.float32),
-        states=c.get("states"),
-    )
+    def episodes(key: jax.Array, act_params: Any = None) -> Episodes:
+        c = jax.device_get(run(key, act_params))
+        return Episodes(
+            fluents=np.swapaxes(np.asarray(c["fl"], bool), 0, 1),
+            lengths=np.asarray(c["length"], np.int32),
+            returns=np.asarray(c["ret"], np.float32), states=c.get("states"),
+        )
+
+    return episodes
 
 
 def _put(buffer: Any, t: jax.Array, state: Any) -> Any:
