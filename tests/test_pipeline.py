@@ -285,3 +285,25 @@ def test_rollout_fn_compiles_once_for_every_parameter_set_of_its_actor():
         np.testing.assert_array_equal(eps.lengths, want.lengths)
         np.testing.assert_array_equal(eps.returns, want.returns)
     assert not np.array_equal(got[0].fluents, got[1].fluents)  # the parameters do matter
+
+
+def test_judge_agrees_with_the_dfa_read_trace_by_trace():
+    """``rollout.judge`` (one host table walk over every episode) against ``DFA.accepts`` on
+    each episode's trace up to its length, with the env's fluents in another order than the
+    DFA's and ragged lengths (0 and the whole horizon included)."""
+    import numpy as np
+
+    from rbil_jax.automata.dfa import random_dfa
+    from rbil_jax.pipeline import rollout as ro
+
+    rng = np.random.default_rng(4)
+    names = ("c", "a", "b")
+    for _ in range(5):
+        dfa = random_dfa(rng, 5, ("a", "b", "c"))
+        fl = rng.random((64, 12, 3)) < 0.4
+        lengths = rng.integers(0, 13, 64).astype(np.int32)
+        lengths[:2] = (0, 12)
+        eps = ro.Episodes(fluents=fl, lengths=lengths, returns=np.zeros(64, np.float32))
+        want = [dfa.accepts([{names[i] for i in range(3) if fl[n, t, i]}
+                             for t in range(lengths[n])]) for n in range(64)]
+        np.testing.assert_array_equal(ro.judge(eps, dfa, names), want)

@@ -33,6 +33,12 @@ CONFLICTS = ("keep", "refuse")
 
 
 def _encode(trace: Any, fluents: tuple[str, ...], drop_empty: bool) -> Word:
+    if type(trace) is tuple and all(type(s) is int for s in trace):  # a word: range-checked
+        if trace and not (0 <= min(trace) and max(trace) < 1 << len(fluents)):
+            bad = next(s for s in trace if not 0 <= s < 1 << len(fluents))
+            raise ValueError(f"symbol {bad} out of range [0, {1 << len(fluents)}) for fluents "
+                             f"{fluents}")
+        return tuple(s for s in trace if s != 0) if drop_empty else trace
     if isinstance(trace, str | bytes):
         raise ValueError(f"a trace must be a sequence of steps, got the string {trace!r}")
     try:

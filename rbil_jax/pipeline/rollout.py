@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rbil_jax.automata.dfa import DFA
-from rbil_jax.bolt import align_dfa, fluent_bits
+from rbil_jax.bolt import align_dfa
 from rbil_jax.learners.ppo import flat
 
 #: ``act(key, obs [N, D]) -> int32[N]`` (or ``float32[N, A]`` for continuous actions)
@@ -43,6 +43,13 @@ class Episodes:
     lengths: np.ndarray
     returns: np.ndarray
     states: Any = None
+
+    def part(self, start: int, stop: int) -> Episodes:
+        """Episodes ``start`` to ``stop`` (exclusive), every field sliced alike."""
+        states = None if self.states is None else jax.tree.map(
+            lambda a: a[:, start:stop], self.states)
+        return Episodes(self.fluents[start:stop], self.lengths[start:stop],
+                        self.returns[start:stop], states)
 
 
 def horizon(params: Any) -> int:
@@ -150,10 +157,14 @@ def _put(buffer: Any, t: jax.Array, state: Any) -> Any:
 def judge(episodes: Episodes, dfa: DFA, fluent_names: tuple[str, ...]) -> np.ndarray:
     """``bool[N]``: whether ``dfa`` (over a subset of ``fluent_names``, the env's) accepts
     each episode's trace of fluents (read up to its length)."""
-    d = align_dfa(dfa, fluent_names).jax()
-    symbols = fluent_bits(jnp.asarray(episodes.fluents))
-    final = jax.jit(jax.vmap(d.run))(symbols, jnp.asarray(episodes.lengths))
-    return np.asarray(d.accepting[final], bool)
+    d = align_dfa(dfa, fluent_names).numpy()
+    fl = np.asarray(episodes.fluents, bool)
+    symbols = (fl.astype(np.int64) << np.arange(fl.shape[-1])).sum(-1)  # as fluent_bits
+    delta, lengths = np.asarray(d.transitions), np.asarray(episodes.lengths)
+    q = np.full(len(lengths), int(d.initial), np.int64)
+    for t in range(int(lengths.max(initial=0))):  # host numpy: no compile per DFA and shape
+        q = np.where(t < lengths, delta[q, symbols[:, t]], q)
+    return np.asarray(np.asarray(d.accepting)[q], bool)
 
 
 def judged(success: np.ndarray, episodes: Episodes) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from rbil_jax.automata.dfa import DFA, equivalent, ignore_failures, stop_at_accept
@@ -358,12 +359,23 @@ def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Arra
     """Stage 5: ``cfg.eval_episodes`` episodes of the policy as trained (sampled actions)
     judged by the **true** DFA (:func:`rollout.judged`); with ``learned_dfa`` the same episodes
     are also judged by it (``success_rate_learned_dfa``: a gap shows a shortcut exploited);
-    ``success_rate_greedy``: argmax (deterministic) actions."""
+    ``success_rate_greedy``: as many episodes of argmax (deterministic) actions. Both sets are
+    played in one rollout (the sampled first), so one program serves both."""
     n = int(cfg.eval_episodes)
-    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
-    ev = ro.evaluate(trained.env, trained.params, trained.actor(False), key, n, true_dfa, also)
-    greedy = ro.evaluate(trained.env, trained.params, trained.actor(True), key, n, true_dfa)
-    return {**ev, "policy": "sampled", "success_rate_greedy": greedy["success_rate"]}
+    sampled, greedy = trained.actor(False), trained.actor(True)
+
+    def act(k: jax.Array, obs: jax.Array) -> jax.Array:
+        k_sampled, k_greedy = jax.random.split(k)
+        return jnp.concatenate([sampled(k_sampled, obs[:n]), greedy(k_greedy, obs[n:])])
+
+    eps = ro.rollout(trained.env, trained.params, act, key, 2 * n)
+    first, second = eps.part(0, n), eps.part(n, 2 * n)
+    names = trained.env.fluent_names
+    ev = ro.judged(ro.judge(first, true_dfa, names), first)
+    if learned_dfa is not None:
+        ev["success_rate_learned_dfa"] = float(ro.judge(first, learned_dfa, names).mean())
+    greedy_rate = float(ro.judge(second, true_dfa, names).mean())
+    return {**ev, "policy": "sampled", "success_rate_greedy": greedy_rate}
 
 
 def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
