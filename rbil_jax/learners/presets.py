@@ -92,8 +92,10 @@ LEARNER_PRESETS: dict[str, dict[str, Any]] = {
         "sapientino-diff": _crm(75_000, gamma=0.9),
         "minecraft-teleport": _crm(30_000),
         "minecraft-diff": _crm(100_000),
-        "breakout-bullets": _crm(75_000, eps_start=1.0, eps_end=0.01, eps_steps=10_000,
-                                 eval_epsilon=0.01),
+        # a smaller step and horizon than the grid games': the paddle is all the table sees,
+        # so at lr 0.5 the frozen greedy table loops where online learning had moved on
+        "breakout-bullets": _crm(75_000, gamma=0.95, lr=0.05, eps_start=1.0, eps_end=0.01,
+                                 eps_steps=10_000, eval_epsilon=0.01),
         "breakout-ball": _crm(75_000, eps_start=0.8, eps_end=0.01, eps_steps=10_000,
                               eval_epsilon=0.001),
         "craft": QCRMConfig(num_envs=16, num_steps=64, total_timesteps=2_000_000, gamma=0.9,
