@@ -67,6 +67,7 @@ BENCHMARKS = [
     "craft_crm",
     "pipeline",
     "fast_run",
+    "default_seeds",
     "noisy_learning",
     "continuous",
     "third_party",

@@ -598,6 +598,10 @@ GOALS: list[tuple[str, str, str]] = [
     ("craft_crm_speed", "craft_crm",
      f"craft maps: q_crm >= {CRAFT_SPEEDUP_MIN:g}x the env steps/s of Toro Icarte's tabular CRM "
      "(his code run on the same machine)"),
+    *[(f"seeds_{game}", "default_seeds",
+       f"`rbil run {game} --seed k`, every seed 0-7, reaches its success goal "
+       f"(expert / learner >= {e:g} / {le:g}, true DFA)")
+      for game, (e, le) in SUCCESS_GOALS.items()],
     ("fast_run", "fast_run",
      f"`rbil run sapientino --expert-algo q_crm --learner-algo q_crm` <= {FAST_RUN_MAX_S:g} s "
      f"end to end on the 2-core CPU (a first run: empty compile cache) at >= "
@@ -988,6 +992,22 @@ def _goals_fast_run(r: dict[str, Any]) -> list[dict[str, Any]]:
                  and r["min_success"] >= FAST_RUN_SUCCESS, value=r["cold_median_s"])]
 
 
+def _goals_default_seeds(r: dict[str, Any]) -> list[dict[str, Any]]:
+    """From ``default_seeds.json``: per game, met when every seed 0-7 was run and reached the
+    game's success goal; a game not run (or a quick run's one seed) is not measured."""
+    games = {e["game"]: e for e in r.get("games", [])}
+    out = []
+    for game in SUCCESS_GOALS:
+        e = games.get(game)
+        if e is None or result_mode(r) != "full" or e["seeds"] != list(range(8)):
+            out.append(goal(f"seeds_{game}", "not measured (seeds 0-7 not run)", None))
+            continue
+        figure = (f"{e['seeds_met']} of 8 seeds at the goal; least learner success "
+                  f"{e['learner_min']:.3f}")
+        out.append(goal(f"seeds_{game}", figure, e["all_met"], value=e["learner_min"]))
+    return out
+
+
 def _goals_harness(r: dict[str, Any]) -> list[dict[str, Any]]:
     """From ``harness.json`` (``python -m benchmarks``'s own record): met when a quick run of
     every module exited 0 within :data:`QUICK_HARNESS_MAX_S`."""
@@ -1018,6 +1038,7 @@ GOAL_DERIVERS: dict[str, Callable[[dict[str, Any]], list[dict[str, Any]]]] = {
     "presets": _goals_presets,
     "harness": _goals_harness,
     "fast_run": _goals_fast_run,
+    "default_seeds": _goals_default_seeds,
 }
 
 

@@ -65,6 +65,7 @@ OWN_KEYS = {
     "kill_resume": {"kills", "tally", "missed", "segments_s", "chains", "problems"},
     "sample_efficiency": {"envs", "learners", "goals"},
     "craft_crm": {"maps", "seeds", "ours", "his", "first_reaching", "steps_per_s", "goals"},
+    "default_seeds": {"games", "goals"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
@@ -754,3 +755,31 @@ def test_noisy_cache_round_trips_the_episodes():
     ep = episodes_of({"symbols": _symbols(fluents, lengths), "fluents": ["a", "b", "c"]})
     assert ep.lengths.tolist() == lengths.tolist()
     assert np.array_equal(ep.fluents, fluents[:, : lengths.max()])
+
+
+def test_default_seeds_goal_needs_every_seed_at_the_goal():
+    """``seeds_<game>``: met only when seeds 0-7 all reach the game's expert and learner goals;
+    a game not run, fewer seeds or a quick run are not measured."""
+    def row(seed, expert=1.0, learner=1.0):
+        return {"seed": seed, "expert_success": expert, "learner_success": learner}
+
+    def game(name, rows):
+        ok = [r["expert_success"] >= common.SUCCESS_GOALS[name][0]
+              and r["learner_success"] >= common.SUCCESS_GOALS[name][1] for r in rows]
+        return {"game": name, "seeds": [r["seed"] for r in rows], "rows": rows,
+                "seeds_met": sum(ok), "all_met": all(ok),
+                "learner_min": min(r["learner_success"] for r in rows)}
+
+    full = {"mode": "full", "games": [
+        game("sapientino", [row(s) for s in range(8)]),
+        game("minecraft", [row(s, learner=0.9 if s == 5 else 1.0) for s in range(8)]),
+    ]}
+    goals = {g["id"]: g for g in common.goals_for("default_seeds", full)}
+    assert goals["seeds_sapientino"]["met"] is True
+    assert goals["seeds_minecraft"]["met"] is False
+    assert "7 of 8" in goals["seeds_minecraft"]["figure"]
+    assert goals["seeds_breakout"]["met"] is None  # not run
+    few = {"mode": "full", "games": [game("sapientino", [row(0), row(1)])]}
+    assert common.goals_for("default_seeds", few)[0]["met"] is None
+    quick = {**full, "mode": "quick"}
+    assert all(g["met"] is None for g in common.goals_for("default_seeds", quick))
