@@ -22,13 +22,12 @@ same at ``novelty_coef = 4``.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import machine_info, md_table, merge_main
+from benchmarks.common import machine_info, md_table, merge_main, sweep_folder
 
 NAME = "ball_seeds"
 ENV = "breakout-ball"
@@ -71,16 +70,6 @@ def solved_starts(benv, env, params, network, policy) -> list[bool]:
     return [bool(ok) for ok in jax.jit(jax.vmap(episode))(xs, dxs)]
 
 
-def runs_dir(key: str, quick: bool, smoke: bool, tmp: Path) -> Path:
-    """The sweep folder of configuration ``key``: under ``$RBIL_BALL_SEEDS_DIR`` (default
-    ``runs/ball_seeds``), so that a rerun resumes it; smoke and quick runs (whose wall time is
-    what they measure) under ``tmp``."""
-    if smoke or quick:
-        return tmp / key
-    root = Path(os.environ.get("RBIL_BALL_SEEDS_DIR", "runs/ball_seeds"))
-    return root / f"{key}-full"
-
-
 def cell_policy(cfg, folder: Path):
     """A finished cell's learner: ``(bolted env, env, params, network, policy params,
     training metrics)`` from its checkpoint (``checkpoints/learner.msgpack``)."""
@@ -118,8 +107,11 @@ def run_config(key: str, seeds: list[int], quick: bool, smoke: bool, tmp: Path) 
     # the whole budget: no early stop unless every episode of the window succeeds
     config = {"quick": smoke, "eval_episodes": n, "learner_ppo": overrides,
               "target_success": 1.0, "patience": 1.0}
-    res = sweep("breakout", None, seeds, out_dir=runs_dir(key, quick, smoke, tmp),
-                config=config, bolt="true", progress=print)
+    small = quick or smoke
+    folder = sweep_folder("RBIL_BALL_SEEDS_DIR", "runs/ball_seeds",
+                          key if small else f"{key}-full", tmp, small)
+    res = sweep("breakout", None, seeds, out_dir=folder, config=config, bolt="true",
+                progress=print)
     pcfg = ppo_config(ENV, overrides, smoke)
     rows = []
     for cell, row in zip(sorted(res.ran + res.skipped, key=lambda c: c.seed), res.rows,

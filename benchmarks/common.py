@@ -361,6 +361,15 @@ def results_file(filename: str, smoke: bool) -> Path:
     return folder / filename
 
 
+def sweep_folder(env_var: str, default: str, name: str, tmp: Path, temporary: bool) -> Path:
+    """Where a benchmark's :func:`rbil_jax.sweep` of ``name`` runs: ``<$env_var or default>/
+    <name>``, so that a rerun resumes it; under ``tmp`` when ``temporary`` (quick and smoke
+    runs, whose wall time is part of what they measure)."""
+    if temporary:
+        return Path(tmp) / name
+    return Path(os.environ.get(env_var, default)) / name
+
+
 def write_result(name: str, result: dict[str, Any], markdown: str,
                  smoke: bool | None = None) -> Path:
     """Write ``<name>.json`` (result + ``machine`` + ``mode`` + ``goals``) and ``<name>.md``

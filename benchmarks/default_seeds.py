@@ -16,24 +16,15 @@ stopped, wall time. Goal per game: every seed reaches the game's success goal
 
 from __future__ import annotations
 
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import SUCCESS_GOALS, machine_info, md_table, merge_main
+from benchmarks.common import SUCCESS_GOALS, machine_info, md_table, merge_main, sweep_folder
 
 NAME = "default_seeds"
 GAMES = list(SUCCESS_GOALS)
 SEEDS = list(range(8))
-
-
-def sweep_dir(game: str, small: bool, tmp: Path) -> Path:
-    """The sweep folder of ``game``: under ``$RBIL_DEFAULT_SEEDS_DIR`` (default
-    ``runs/default_seeds``), so that a rerun resumes it; quick and smoke runs under ``tmp``."""
-    if small:
-        return tmp / game
-    return Path(os.environ.get("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds")) / game
 
 
 def run_game(game: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, Any]:
@@ -41,8 +32,8 @@ def run_game(game: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, A
     reached the game's goal."""
     from rbil_jax import sweep
 
-    res = sweep(game, None, seeds, out_dir=sweep_dir(game, small, tmp),
-                config={"quick": small}, progress=print)
+    folder = sweep_folder("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds", game, tmp, small)
+    res = sweep(game, None, seeds, out_dir=folder, config={"quick": small}, progress=print)
     want_expert, want_learner = SUCCESS_GOALS[game]
     rows = sorted(res.rows, key=lambda r: r["seed"])
     ok = [r["expert_success"] >= want_expert and r["learner_success"] >= want_learner

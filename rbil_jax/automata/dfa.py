@@ -64,6 +64,13 @@ def symbol(true_fluents: Iterable[str] | int, fluents: Sequence[str]) -> int:
     return s
 
 
+def valuation_symbols(valuations: np.ndarray) -> np.ndarray:
+    """``int64[...]``: the symbols of ``bool[..., k]`` fluent valuations, ``sum(f_i << i)``
+    (host numpy; :func:`rbil_jax.bolt.fluent_bits` is its jittable twin)."""
+    v = np.asarray(valuations)
+    return (v.astype(np.int64) << np.arange(v.shape[-1])).sum(-1)
+
+
 def valuation(s: int, fluents: Sequence[str]) -> frozenset[str]:
     """The set of true fluent names of symbol ``s`` (inverse of :func:`symbol`)."""
     return frozenset(f for i, f in enumerate(fluents) if (int(s) >> i) & 1)

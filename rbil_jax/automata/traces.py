@@ -24,7 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, MAX_FLUENTS, accepts_symbols, encode_trace, valuation
+from rbil_jax.automata.dfa import (
+    DFA,
+    MAX_FLUENTS,
+    accepts_symbols,
+    encode_trace,
+    symbol,
+    valuation,
+    valuation_symbols,
+)
 
 Word = tuple[int, ...]
 
@@ -35,9 +43,7 @@ CONFLICTS = ("keep", "refuse")
 def _encode(trace: Any, fluents: tuple[str, ...], drop_empty: bool) -> Word:
     if type(trace) is tuple and all(type(s) is int for s in trace):  # a word: range-checked
         if trace and not (0 <= min(trace) and max(trace) < 1 << len(fluents)):
-            bad = next(s for s in trace if not 0 <= s < 1 << len(fluents))
-            raise ValueError(f"symbol {bad} out of range [0, {1 << len(fluents)}) for fluents "
-                             f"{fluents}")
+            symbol(next(s for s in trace if not 0 <= s < 1 << len(fluents)), fluents)  # raises
         return tuple(s for s in trace if s != 0) if drop_empty else trace
     if isinstance(trace, str | bytes):
         raise ValueError(f"a trace must be a sequence of steps, got the string {trace!r}")
@@ -440,7 +446,7 @@ def _episodes_to_words(episodes: Any, fluents: tuple[str, ...], lengths: Any) ->
         lens = np.full(n, t_max) if lengths is None else np.asarray(lengths).reshape(-1)
         if lens.shape != (n,) or (lens < 0).any() or (lens > t_max).any():
             raise ValueError(f"lengths must be int[{n}] in [0, {t_max}], got {lengths!r}")
-        syms = (arr.astype(np.int64) << np.arange(k)).sum(-1)
+        syms = valuation_symbols(arr)
         return [tuple(int(s) for s in syms[i, : int(lens[i])]) for i in range(n)]
     if lengths is not None:
         raise ValueError("lengths is only for a bool[N, T, k] episode array")

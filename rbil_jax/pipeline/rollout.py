@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA
+from rbil_jax.automata.dfa import DFA, accepts_padded, valuation_symbols
 from rbil_jax.bolt import align_dfa
 from rbil_jax.learners.ppo import flat
 
@@ -102,9 +102,9 @@ def rollout_fn(
     def keep(active: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
         return jnp.where(active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
 
-    def body(c: dict) -> dict:
+    def body(act_params: Any, c: dict) -> dict:
         key, k_act, k_step = jax.random.split(c["key"], 3)
-        action = act(c["act_params"], k_act, c["obs"])
+        action = act(act_params, k_act, c["obs"])
         obs, state, reward, term, info = v_step(jax.random.split(k_step, n), c["state"],
                                                 action, params)
         active = jnp.logical_not(c["done"])
@@ -116,7 +116,6 @@ def rollout_fn(
             obs=keep(active, flat(obs, 1), c["obs"]), state=state, key=key, t=c["t"] + 1,
             done=jnp.logical_or(c["done"], ended), ret=c["ret"] + jnp.where(active, r, 0.0),
             length=c["length"] + active.astype(jnp.int32), fl=c["fl"].at[c["t"]].set(fl),
-            act_params=c["act_params"],
         )
         if keep_states:
             out["states"] = _put(c["states"], c["t"] + 1, state)
@@ -128,16 +127,13 @@ def rollout_fn(
         obs, state = v_reset(jax.random.split(k_reset, n), params)
         carry = dict(obs=flat(obs, 1), state=state, key=key, t=jnp.int32(0),
                      done=jnp.zeros(n, bool), ret=jnp.zeros(n, jnp.float32),
-                     length=jnp.zeros(n, jnp.int32), fl=jnp.zeros((steps, n, k), bool),
-                     act_params=act_params)
+                     length=jnp.zeros(n, jnp.int32), fl=jnp.zeros((steps, n, k), bool))
         if keep_states:
             carry["states"] = _put(jax.tree.map(
                 lambda x: jnp.zeros((steps + 1,) + x.shape, x.dtype), state), 0, state)
-        out = jax.lax.while_loop(
+        return jax.lax.while_loop(
             lambda c: jnp.logical_and(c["t"] < steps, jnp.logical_not(jnp.all(c["done"]))),
-            body, carry)
-        del out["act_params"]
-        return out
+            lambda c: body(act_params, c), carry)
 
     def episodes(key: jax.Array, act_params: Any = None) -> Episodes:
         c = jax.device_get(run(key, act_params))
@@ -157,14 +153,9 @@ def _put(buffer: Any, t: jax.Array, state: Any) -> Any:
 def judge(episodes: Episodes, dfa: DFA, fluent_names: tuple[str, ...]) -> np.ndarray:
     """``bool[N]``: whether ``dfa`` (over a subset of ``fluent_names``, the env's) accepts
     each episode's trace of fluents (read up to its length)."""
-    d = align_dfa(dfa, fluent_names).numpy()
-    fl = np.asarray(episodes.fluents, bool)
-    symbols = (fl.astype(np.int64) << np.arange(fl.shape[-1])).sum(-1)  # as fluent_bits
-    delta, lengths = np.asarray(d.transitions), np.asarray(episodes.lengths)
-    q = np.full(len(lengths), int(d.initial), np.int64)
-    for t in range(int(lengths.max(initial=0))):  # host numpy: no compile per DFA and shape
-        q = np.where(t < lengths, delta[q, symbols[:, t]], q)
-    return np.asarray(np.asarray(d.accepting)[q], bool)
+    d = align_dfa(dfa, fluent_names).numpy()  # host numpy: no compile per DFA and shape
+    symbols = valuation_symbols(np.asarray(episodes.fluents, bool))
+    return np.asarray(accepts_padded(d, symbols, np.asarray(episodes.lengths)), bool)
 
 
 def judged(success: np.ndarray, episodes: Episodes) -> dict[str, Any]:
@@ -198,10 +189,17 @@ def evaluate(
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    eps = rollout(env, params, act, key, num_episodes)
-    out = judged(judge(eps, judge_dfa, env.fluent_names), eps)
+    return evaluated(rollout(env, params, act, key, num_episodes), env.fluent_names, judge_dfa,
+                     also_judge)
+
+
+def evaluated(episodes: Episodes, fluent_names: tuple[str, ...], judge_dfa: DFA,
+              also_judge: dict[str, DFA] | None = None) -> dict[str, Any]:
+    """What :func:`evaluate` gives for episodes already played: :func:`judged` by
+    ``judge_dfa``, plus ``success_rate_<name>`` for each DFA of ``also_judge``."""
+    out = judged(judge(episodes, judge_dfa, fluent_names), episodes)
     for name, dfa in (also_judge or {}).items():
-        out[f"success_rate_{name}"] = float(judge(eps, dfa, env.fluent_names).mean())
+        out[f"success_rate_{name}"] = float(judge(episodes, dfa, fluent_names).mean())
     return out
 
 

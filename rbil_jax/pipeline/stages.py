@@ -369,13 +369,11 @@ def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Arra
         return jnp.concatenate([sampled(k_sampled, obs[:n]), greedy(k_greedy, obs[n:])])
 
     eps = ro.rollout(trained.env, trained.params, act, key, 2 * n)
-    first, second = eps.part(0, n), eps.part(n, 2 * n)
     names = trained.env.fluent_names
-    ev = ro.judged(ro.judge(first, true_dfa, names), first)
-    if learned_dfa is not None:
-        ev["success_rate_learned_dfa"] = float(ro.judge(first, learned_dfa, names).mean())
-    greedy_rate = float(ro.judge(second, true_dfa, names).mean())
-    return {**ev, "policy": "sampled", "success_rate_greedy": greedy_rate}
+    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
+    ev = ro.evaluated(eps.part(0, n), names, true_dfa, also)
+    greedy = ro.judge(eps.part(n, 2 * n), true_dfa, names)
+    return {**ev, "policy": "sampled", "success_rate_greedy": float(greedy.mean())}
 
 
 def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
