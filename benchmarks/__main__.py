@@ -15,8 +15,10 @@
 Each benchmark is a module ``benchmarks/<name>.py`` with ``run(quick: bool, ...) -> dict``
 (``smoke=True`` for the tiny size) and a command-line entry (``--quick``, ``--smoke``) that
 writes ``<name>.json`` and ``<name>.md`` through :func:`benchmarks.common.write_result`; this
-runner calls each entry in its own process (so one crash or one JIT cache does not affect the
-next), then assembles RESULTS.md: a Goals table (every performance goal of the project, its
+runner calls each entry in its own process (so one crash does not affect the next), all of a
+run's processes sharing one fresh JAX persistent compile cache (a temporary folder deleted
+after the run: a program two modules compile is compiled once, and every run starts cold), then
+assembles RESULTS.md: a Goals table (every performance goal of the project, its
 figure and met / not met, computed from the JSON results by ``benchmarks.common.goals_for``)
 followed by each benchmark's section, each ending with the machine, device, date, mode and
 command it was measured with. CPU results are the reference; results measured on an
@@ -34,6 +36,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -75,6 +78,9 @@ BENCHMARKS = [
     "kill_resume",
     "harness",  # not a module: this runner's own record of a whole run (harness.json)
 ]
+#: how a run's modules compile: one fresh JAX persistent cache, shared by the run's modules
+#: and deleted after it (:func:`harness_env`)
+COMPILE_CACHE = "one fresh JAX compile cache shared by the run's modules"
 HEADLINE = ROOT / "headline.md"  # optional hand-written preface (no figures in it)
 
 
@@ -87,7 +93,8 @@ def harness_result(mode: str, modules: list[dict[str, Any]], total_s: float) -> 
     ``exit``) in order, ``total_s`` (wall time of the whole run, before the assembly),
     ``complete`` (every available module ran)."""
     return {"mode": mode, "modules": modules, "total_s": total_s,
-            "complete": [m["name"] for m in modules] == available()}
+            "complete": [m["name"] for m in modules] == available(),
+            "compile_cache": COMPILE_CACHE}
 
 
 def harness_markdown(r: dict[str, Any]) -> str:
@@ -99,7 +106,8 @@ def harness_markdown(r: dict[str, Any]) -> str:
     return "\n".join([
         "## harness", "",
         f"`python -m benchmarks --{r['mode']}`: every module in its own process, one after the "
-        f"other, then RESULTS.md assembled: {r['total_s']:.0f} s in all.", "",
+        f"other, then RESULTS.md assembled: {r['total_s']:.0f} s in all. Compiled programs: "
+        f"{r.get('compile_cache') or 'no cache shared by the modules'}.", "",
         md_table(["module", "seconds", "exit"], rows), "",
         f"Goal: {g['goal']} — {g['figure']}: {met_text(g['met'])}.",
     ])
@@ -230,9 +238,37 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown benchmark(s) {unknown}; available: {available()}", file=sys.stderr)
         return 2
     folder = results_dir(args.smoke)
-    env = {**os.environ, "RBIL_BENCH_RESULTS_DIR": str(folder)}
-    if args.smoke:
-        env = smoke_env(env)
+    with tempfile.TemporaryDirectory(prefix="rbil-harness-xla-") as cache:
+        env = harness_env(folder, Path(cache), args.smoke)
+        failed, timed, total_s = run_modules(names, args, env)
+    if args.only is None:  # a run of every module: its own record, then the assembly
+        from benchmarks.common import write_result
+
+        mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+        r = harness_result(mode, timed, total_s)
+        write_result("harness", r, harness_markdown(r), smoke=args.smoke)
+        print(f"== harness: {r['total_s']:.1f} s", flush=True)
+    print(f"wrote {assemble(folder=folder)}")
+    if failed:
+        print(f"failed: {failed}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def harness_env(folder: Path, cache: Path, smoke: bool) -> dict[str, str]:
+    """The modules' environment: results into ``folder``, and one JAX persistent compile cache
+    for the whole run, the fresh folder ``cache`` (:data:`COMPILE_CACHE`): a program that two
+    modules compile (the quick Sapientino pipeline, say) compiles once per run, and every run
+    starts cold. A cache of the caller's (``JAX_COMPILATION_CACHE_DIR``) is not used."""
+    env = {**os.environ, "RBIL_BENCH_RESULTS_DIR": str(folder),
+           "JAX_COMPILATION_CACHE_DIR": str(cache)}
+    return smoke_env(env) if smoke else env
+
+
+def run_modules(names: list[str], args: argparse.Namespace,
+                env: dict[str, str]) -> tuple[list[str], list[dict[str, Any]], float]:
+    """Each module's entry in its own process, one after the other: ``(failed names, [{name,
+    seconds, exit}], total seconds)``."""
     failed, timed = [], []
     t_all = time.perf_counter()
     for name in names:
@@ -249,18 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         timed.append({"name": name, "seconds": seconds, "exit": rc})
         if rc:
             failed.append(name)
-    if args.only is None:  # a run of every module: its own record, then the assembly
-        from benchmarks.common import write_result
-
-        mode = "smoke" if args.smoke else "quick" if args.quick else "full"
-        r = harness_result(mode, timed, time.perf_counter() - t_all)
-        write_result("harness", r, harness_markdown(r), smoke=args.smoke)
-        print(f"== harness: {r['total_s']:.1f} s", flush=True)
-    print(f"wrote {assemble(folder=folder)}")
-    if failed:
-        print(f"failed: {failed}", file=sys.stderr)
-        return 1
-    return 0
+    return failed, timed, time.perf_counter() - t_all
 
 
 if __name__ == "__main__":

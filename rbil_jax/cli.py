@@ -190,7 +190,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else Path("runs") / (
             f"{args.game}-sweep-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}")
         plan = sw.prepare(args.game, args.tasks, args.seeds, out_dir=out, config=config,
-                          resume=not args.fresh, bolt=args.bolt, artifacts=args.artifacts)
+                          resume=not args.fresh, bolt=args.bolt, artifacts=args.artifacts,
+                          batch_seeds=args.batch_seeds)
     except ValueError as e:
         raise UsageError(str(e)) from e
     result = sw.run_plan(plan, None if args.quiet else print)
@@ -371,6 +372,10 @@ def _add_sweep(sub: Any) -> None:
                    "(the learner stage alone)")
     w.add_argument("--artifacts", action="store_true",
                    help="also write each cell's DFA picture, curves and GIF")
+    w.add_argument("--batch-seeds", dest="batch_seeds", type=int, default=1, metavar="N",
+                   help="train up to N seeds of a task together, vmapped and sharded over the "
+                   "devices (the experts; the learners whose DFAs are equal); memory grows "
+                   "with N (default 1: each cell alone)")
     w.add_argument("--fresh", action="store_true",
                    help="refuse a folder that already holds cells (default: resume them)")
     w.add_argument("--import", dest="imports", action="append", metavar="MODULE",

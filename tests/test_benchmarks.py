@@ -66,6 +66,7 @@ OWN_KEYS = {
     "sample_efficiency": {"envs", "learners", "goals"},
     "craft_crm": {"maps", "seeds", "ours", "his", "first_reaching", "steps_per_s", "goals"},
     "default_seeds": {"games", "goals"},
+    "sweep_batch": {"rounds", "ratio_median", "seeds", "batch_seeds"},
 }
 GOAL_KEYS = {"id", "goal", "figure", "met"}
 SMOKE_TIMEOUT_S = 420.0  # one smoke run takes < 2 min on 2 loaded cores
@@ -299,6 +300,32 @@ def test_runner_records_a_whole_run_in_harness_json(tmp_path, monkeypatch):
     (tmp_path / "harness.json").unlink()
     assert runner.main(["--smoke", "--only", "ltlf_compile"]) == 0
     assert not (tmp_path / "harness.json").exists()  # a partial run is no harness figure
+
+
+def test_runner_shares_one_fresh_compile_cache_per_run(tmp_path, monkeypatch):
+    import benchmarks.__main__ as runner
+
+    names = ["ltlf_compile", "dfa_learning"]
+    seen = []
+
+    def call(cmd, env, **kw):
+        cache = Path(env["JAX_COMPILATION_CACHE_DIR"])
+        seen.append((cache, cache.is_dir() and not any(cache.iterdir())))
+        (cache / f"{cmd[2]}.bin").write_bytes(b"x")  # what a module would compile
+        return 0
+
+    monkeypatch.setattr(runner, "available", lambda: names)
+    monkeypatch.setattr(runner.subprocess, "call", call)
+    monkeypatch.setenv("RBIL_BENCH_RESULTS_DIR", str(tmp_path))
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "callers"))
+    assert runner.main(["--smoke"]) == 0
+    (first, empty), (second, _) = seen
+    assert empty and first == second != tmp_path / "callers"  # fresh, shared, not the caller's
+    assert not first.exists()  # deleted after the run
+    assert _load(tmp_path, "harness")["compile_cache"] == runner.COMPILE_CACHE
+    seen.clear()
+    assert runner.main(["--smoke"]) == 0
+    assert seen[0][0] != first and seen[0][1]  # the next run starts cold
 
 
 @pytest.mark.parametrize("total, exits, complete, met", [

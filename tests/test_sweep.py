@@ -244,6 +244,8 @@ def rbil(argv: list[str]) -> int:
     (["minecraft", "--config", '{"seed": 3}'], "sweep's game"),
     (["minecraft", "--config", '{"n_episodes": -1}'], "n_episodes must be in [1, "),
     (["minecraft", "--bolt", "nope"], ""),  # argparse's own refusal
+    (["minecraft", "--batch-seeds", "0"], "batch_seeds must be an int >= 1"),
+    (["minecraft", "--batch-seeds", "two"], "invalid int value"),
     (["minecraft", "--seeds", "0", "--coordinator", "localhost"], "together"),
     (["minecraft", "--coordinator", "localhost", "--num-processes", "1", "--process-id", "0"],
      "host:port"),

@@ -130,6 +130,21 @@ def versions() -> dict[str, str]:
     }
 
 
+#: which of a run's keys (:func:`run_keys`) trains each agent
+TRAIN_KEYS = {"expert": 0, "learner": 4}
+
+
+def run_keys(cfg: ImitationConfig) -> jax.Array:
+    """The run's six keys, from its seed: expert training, expert verdict, traces, held-out
+    traces, learner training, learner verdict (and artifacts)."""
+    return jax.random.split(jax.random.PRNGKey(cfg.seed), 6)
+
+
+def train_key(cfg: ImitationConfig, role: str) -> jax.Array:
+    """The key that trains the ``role`` agent (``"expert"`` or ``"learner"``)."""
+    return run_keys(cfg)[TRAIN_KEYS[role]]
+
+
 class _Clock:
     """Wall time per stage, in the order they ran."""
 
@@ -190,9 +205,24 @@ def imitate(
         say.close()
 
 
-def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
-             learned_dfa: DFA | None, artifacts: bool) -> Report:
-    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), 6)
+@dataclasses.dataclass
+class _Early:
+    """What stages 1-3 (or the user's traces or DFA) leave for the rest of a run."""
+
+    keys: jax.Array
+    clock: _Clock
+    true_dfa: DFA
+    data: dict
+    expert: stages.Trained | None
+    collected: stages.Traces | None
+    traces: TraceSet | None
+    learned: stages.Learned
+
+
+def _first_stages(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
+                  learned_dfa: DFA | None) -> _Early:
+    """The task and its true DFA, then stages 1-3, each written to the run folder."""
+    keys = run_keys(cfg)
     clock = _Clock()
     task, true_dfa = stages.true_task(cfg)
     say.stage("task", f"{cfg.game}: task {task.name!r} ({task.logic}) -> true DFA "
@@ -208,6 +238,37 @@ def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet |
                                            data, clock, say)
     traces = collected.traces if collected is not None else traces
     learned = _learned_dfa(cfg, run, traces, learned_dfa, true_dfa, data, clock, say)
+    return _Early(keys, clock, true_dfa, data, expert, collected, traces, learned)
+
+
+def learn_bolt(game: str | ImitationConfig = "sapientino",
+               config: ImitationConfig | dict | None = None, out_dir: str | Path | None = None,
+               resume: bool = False, progress: Any = None) -> DFA:
+    """Stages 1-3 of :func:`imitate` alone (the expert, its traces, the DFA learned from them),
+    written into ``out_dir`` as ``imitate`` writes them; ``imitate(..., resume=True)`` on the
+    same folder goes on from there. Arguments as :func:`imitate`'s.
+
+    Returns:
+      the learned DFA.
+
+    Raises:
+      ValueError: see :func:`imitate`.
+    """
+    cfg = resolve_config(game, config)
+    run = RunDir(out_dir, cfg, resume)
+    say = Monitor.of(progress, [JsonlLogger(run.path("metrics.jsonl"))]
+                     if run.out is not None else [])
+    try:
+        return _first_stages(cfg, run, say, None, None).learned.dfa
+    finally:
+        say.close()
+
+
+def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
+             learned_dfa: DFA | None, artifacts: bool) -> Report:
+    early = _first_stages(cfg, run, say, traces, learned_dfa)
+    keys, clock, true_dfa, data = early.keys, early.clock, early.true_dfa, early.data
+    expert, collected, traces, learned = early.expert, early.collected, early.traces, early.learned
     clock.start()
     data["dfa"] = {"source": data.pop("_dfa_source"),
                    **stages.judge_dfa(cfg, learned, true_dfa, traces, keys[3])}
@@ -256,7 +317,8 @@ def _expert_and_traces(cfg, run: RunDir, keys, true_dfa: DFA, traces: TraceSet |
     say.stage("expert", f"stage 1/5: expert {cfg.expert_algo} on "
               f"{get_game(cfg.game).env_name('expert')} with the true bolt",
               _max_steps(cfg, "expert"))
-    expert = stages.train_expert(cfg, true_dfa, keys[0], run.checkpoint("expert"), say)
+    expert = stages.train_expert(cfg, true_dfa, keys[TRAIN_KEYS["expert"]],
+                                 run.checkpoint("expert"), say)
     ev = stages.verdict(cfg, expert, true_dfa, keys[1])
     clock.stop("expert")
     data["expert"] = trained_entry(expert, ev)
@@ -330,7 +392,8 @@ def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock:
         f"{get_game(cfg.game).env_name('learner')} ({cfg.learner_algo})")
     say.stage("learner", f"stage 4/5: learner on {where} with the learned bolt",
               _max_steps(cfg, "learner"))
-    learner = stages.train_learner(cfg, dfa, keys[4], run.checkpoint("learner"), say)
+    learner = stages.train_learner(cfg, dfa, keys[TRAIN_KEYS["learner"]],
+                                   run.checkpoint("learner"), say)
     clock.stop("learner")
     clock.start()
     say.stage("verdict", f"stage 5/5: {cfg.eval_episodes} learner episodes judged by the "

@@ -150,16 +150,41 @@ def role_config(cfg: ImitationConfig, role: str, overrides: dict | None = None) 
                         cfg.quick)
 
 
-def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
-                 overrides: dict | None = None, checkpoint: Path | None = None,
-                 progress: Progress = None) -> Trained:
+@dataclasses.dataclass(frozen=True)
+class BoltedTrainer:
+    """The ``role`` agent's learner set up behind a bolt (:func:`bolted_trainer`).
+
+    Attributes:
+      algo: its learner (:func:`role_algo`); env_name: the env's :func:`rbil_jax.make` name.
+      env, params: the env without the bolt and its params; benv: the bolted env.
+      config: the learner's config (:func:`role_config`); trainer: its trainer
+        (``init``, ``update``, ``policy``, ``actor``).
+    """
+
+    algo: str
+    env_name: str
+    env: Any
+    params: Any
+    benv: BoltWrapper
+    config: Any
+    trainer: Any
+
+    def trained(self, policy: Any, metrics: dict[str, np.ndarray], reason: str) -> Trained:
+        """The :class:`Trained` of ``policy`` after training with ``metrics``."""
+        return Trained(self.env_name, self.benv, self.env, self.params, self.algo, self.config,
+                       policy, metrics, lambda greedy: self.trainer.actor(policy, greedy),
+                       int(metrics["env_steps"][-1]), self.config.env_steps, reason)
+
+
+def bolted_trainer(cfg: ImitationConfig, role: str, dfa: DFA,
+                   overrides: dict | None = None) -> BoltedTrainer:
     """The ``role`` agent's learner (:func:`role_algo`) on the game's ``role`` env
     (``"expert"`` or ``"learner"``) behind a bolt on ``dfa``: the env's preset for that
-    learner with ``overrides`` (:func:`role_config`), trained in checkpointed chunks until the
-    config's budget stops it.
+    learner with ``overrides`` (:func:`role_config`).
 
     Raises:
-      ValueError: a tabular learner on an env without the tabular protocol, a bad override.
+      ValueError: a tabular learner on an env without the tabular protocol, a bad override,
+        a DFA over fluents the env lacks.
     """
     from rbil_jax.learners.registry import check_env, make_train
 
@@ -170,13 +195,24 @@ def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
     check_env(algo, env, env_name)
     acfg = role_config(cfg, role, overrides)
     benv = bolted(env, dfa, cfg, acfg.gamma)
-    trainer = make_train(algo, acfg, benv, params)
-    policy, metrics, reason = train_chunked(trainer, acfg.num_updates, key, checkpoint,
+    return BoltedTrainer(algo, env_name, env, params, benv, acfg,
+                         make_train(algo, acfg, benv, params))
+
+
+def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
+                 overrides: dict | None = None, checkpoint: Path | None = None,
+                 progress: Progress = None) -> Trained:
+    """The ``role`` agent's learner behind a bolt on ``dfa`` (:func:`bolted_trainer`), trained
+    in checkpointed chunks until the config's budget stops it.
+
+    Raises:
+      ValueError: see :func:`bolted_trainer`.
+    """
+    b = bolted_trainer(cfg, role, dfa, overrides)
+    policy, metrics, reason = train_chunked(b.trainer, b.config.num_updates, key, checkpoint,
                                             cfg.chunk_updates, Monitor.of(progress), role,
                                             cfg.budget)
-    return Trained(env_name, benv, env, params, algo, acfg, policy, metrics,
-                   lambda greedy: trainer.actor(policy, greedy), int(metrics["env_steps"][-1]),
-                   acfg.env_steps, reason)
+    return b.trained(policy, metrics, reason)
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,

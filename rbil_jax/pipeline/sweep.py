@@ -66,6 +66,8 @@ class Plan:
       out_dir: the sweep's folder.
       bolt: one of :data:`BOLTS`.
       artifacts: also write each cell's pictures (``imitate(artifacts=...)``).
+      batch_seeds: at most this many of a task's cells train a stage together, their seeds
+        vmapped (:mod:`rbil_jax.pipeline.batched`); 1: each cell on its own.
     """
 
     game: str
@@ -76,6 +78,7 @@ class Plan:
     out_dir: Path
     bolt: str = "learned"
     artifacts: bool = False
+    batch_seeds: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,8 +87,10 @@ class SweepResult:
 
     Attributes:
       data: what ``sweep.json`` holds: ``game``, ``tasks``, ``seeds``, ``config``, ``bolt``,
-        ``processes``, ``cells`` (one row per cell, task then seed order), ``per_task``,
-        ``wall_s``, ``process_wall_s``.
+        ``batch_seeds``, ``processes``, ``cells`` (one row per cell, task then seed order),
+        ``per_task``, ``batches`` (the stages trained with seeds vmapped: ``task``, ``role``,
+        ``seeds``, ``wall_s``, ``devices``; a batched cell's ``wall_s`` leaves its batches
+        out), ``wall_s``, ``process_wall_s``.
       out_dir: the sweep's folder.
       ran: the cells this process ran or resumed in this call.
       skipped: the cells this process found finished and read.
@@ -230,19 +235,21 @@ def cell_state(cell: Cell, folder: Path) -> str:
 def prepare(game: str, tasks: str | Iterable[str] | None = None,
             seeds: str | int | Iterable[int] = range(8), *, out_dir: str | Path,
             config: dict | None = None, resume: bool = True, bolt: str = "learned",
-            artifacts: bool = False) -> Plan:
+            artifacts: bool = False, batch_seeds: int = 1) -> Plan:
     """Check a sweep (see :func:`sweep` for the arguments) and return its :class:`Plan`;
     nothing is written.
 
     Raises:
       ValueError: a bad game, task, seed or config (:func:`plan_cells`), an unknown bolt, a
-        cell folder holding a run of another configuration, or with ``resume=False`` a folder
-        that already holds cells.
+        ``batch_seeds`` that is not an int >= 1, a cell folder holding a run of another
+        configuration, or with ``resume=False`` a folder that already holds cells.
     """
     if out_dir is None:
         raise ValueError("a sweep needs out_dir (its cells' folders and the table go there)")
     if bolt not in BOLTS:
         raise ValueError(f"unknown bolt {bolt!r}; valid: {list(BOLTS)}")
+    if isinstance(batch_seeds, bool) or not isinstance(batch_seeds, int) or batch_seeds < 1:
+        raise ValueError(f"batch_seeds must be an int >= 1, got {batch_seeds!r}")
     cells = plan_cells(game, tasks, seeds, config)
     out = Path(out_dir)
     held = [c.name for c in cells if cell_state(c, out / c.name) != "new"]
@@ -252,7 +259,7 @@ def prepare(game: str, tasks: str | Iterable[str] | None = None,
                          "out folder")
     return Plan(game, list(dict.fromkeys(c.task for c in cells)),
                 list(dict.fromkeys(c.seed for c in cells)), dict(config or {}), cells, out,
-                bolt, bool(artifacts))
+                bolt, bool(artifacts), batch_seeds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -263,7 +270,8 @@ def prepare(game: str, tasks: str | Iterable[str] | None = None,
 def sweep(game: str, tasks: str | Iterable[str] | None = None,
           seeds: str | int | Iterable[int] = range(8), *, out_dir: str | Path,
           config: dict | None = None, resume: bool = True, bolt: str = "learned",
-          artifacts: bool = False, progress: Callable[[str], None] | None = None,
+          artifacts: bool = False, batch_seeds: int = 1,
+          progress: Callable[[str], None] | None = None,
           coordinator_address: str | None = None, num_processes: int | None = None,
           process_id: int | None = None) -> SweepResult:
     """Run every (task, seed) cell of ``game`` through :func:`imitate` and gather one table.
@@ -281,6 +289,12 @@ def sweep(game: str, tasks: str | Iterable[str] | None = None,
       bolt: the learner's bolt, ``"learned"`` (the pipeline) or ``"true"`` (the true DFA; the
         expert, traces and DFA learning are skipped).
       artifacts: also write each cell's DFA picture, curves and GIF.
+      batch_seeds: up to this many of a process's cells of one task train each stage in one
+        program, their seeds vmapped and sharded over the process's devices (the expert
+        always; the learner where their bolts' DFAs are equal: with ``bolt="true"``, or
+        learned DFAs that came out the same): :mod:`rbil_jax.pipeline.batched`. Memory grows
+        with it; a batched seed's figures differ from its unbatched run's at the level of
+        float rounding. 1 (the default): each cell alone.
       progress: receives progress lines (e.g. ``print``).
       coordinator_address, num_processes, process_id: if given, passed to
         ``jax.distributed.initialize`` (unless the runtime is started already), which must
@@ -300,7 +314,7 @@ def sweep(game: str, tasks: str | Iterable[str] | None = None,
         check_runtime(*runtime)
         start_runtime(*runtime)
     return run_plan(prepare(game, tasks, seeds, out_dir=out_dir, config=config, resume=resume,
-                            bolt=bolt, artifacts=artifacts), progress)
+                            bolt=bolt, artifacts=artifacts, batch_seeds=batch_seeds), progress)
 
 
 def check_runtime(address: str | None, n: int | None, i: int | None) -> None:
@@ -338,6 +352,7 @@ def run_plan(p: Plan, progress: Callable[[str], None] | None = None) -> SweepRes
     t0 = time.perf_counter()
     say(f"[sweep] {p.game}: {len(p.cells)} cells ({len(p.tasks)} task(s) x {len(p.seeds)} "
         f"seed(s)); process {index} of {count} runs {len(mine)}")
+    batches = run_batches(p, [p.cells[i] for i in mine], say) if p.batch_seeds > 1 else []
     rows, ran, skipped = [], [], []
     for i in mine:
         cell = p.cells[i]
@@ -353,7 +368,7 @@ def run_plan(p: Plan, progress: Callable[[str], None] | None = None) -> SweepRes
         rows.append([i, cell_row(cell, report)])
     wall_s, call = time.perf_counter() - t0, next(_CALLS)
     barrier(f"rbil_jax.sweep/{call}/cells done")
-    parts = gather({"rows": rows, "wall_s": wall_s})
+    parts = gather({"rows": rows, "wall_s": wall_s, "batches": batches})
     data = table_data(p, parts)
     if index == 0:
         p.out_dir.mkdir(parents=True, exist_ok=True)
@@ -375,6 +390,79 @@ def _run_cell(p: Plan, cell: Cell, resume: bool, say: Callable[[str], None]) -> 
                      learned_dfa=given, progress=lambda s: say(f"[{cell.name}] {s}"),
                      artifacts=p.artifacts)
     return report.data
+
+
+def run_batches(p: Plan, cells: list[Cell], say: Callable[[str], None]) -> list[dict]:
+    """Train the stages that ``cells`` (this process's) can share, up to ``p.batch_seeds``
+    cells per program (:func:`rbil_jax.pipeline.batched.train_cells`): first the experts of
+    each task's unfinished cells (with the learned bolt), then each cell's DFA
+    (:func:`~rbil_jax.pipeline.run.learn_bolt`), then the learners of the cells whose bolts'
+    DFAs are equal. Each cell's :func:`imitate` then resumes with those stages trained.
+
+    Returns:
+      one entry per batch: ``task``, ``role``, ``seeds``, ``wall_s``, ``devices``.
+    """
+    from rbil_jax.pipeline import stages
+    from rbil_jax.pipeline.run import RunDir, learn_bolt
+
+    todo = [c for c in cells if cell_state(c, p.out_dir / c.name) != "finished"]
+    for c in todo:  # each cell's folder as its run opens it (config written, stale files gone)
+        RunDir(p.out_dir / c.name, c.config, cell_state(c, p.out_dir / c.name) == "partial")
+    true = {c.name: stages.true_task(c.config)[1] for c in todo}
+    done: list[dict] = []
+    if p.bolt == "learned":
+        experts = [c for c in todo if not (p.out_dir / c.name / "expert.json").exists()]
+        done += _train_batches(p, "expert", [(c, true[c.name]) for c in experts], say)
+        bolts = {c.name: learn_bolt(c.config, out_dir=p.out_dir / c.name, resume=True,
+                                    progress=lambda s, c=c: say(f"[{c.name}] {s}"))
+                 for c in todo}
+    else:
+        bolts = true
+    learners = [(c, bolts[c.name]) for c in todo if c.config.learner != "continuous"]
+    return done + _train_batches(p, "learner", learners, say)
+
+
+def _train_batches(p: Plan, role: str, pairs: list[tuple[Cell, Any]],
+                   say: Callable[[str], None]) -> list[dict]:
+    """Train ``role`` for the ``(cell, bolt DFA)`` pairs, a batch per task and DFA of at most
+    ``p.batch_seeds`` cells (:func:`_batches`); batches of one cell are left to its run."""
+    import jax
+
+    from rbil_jax.pipeline import batched
+
+    groups: dict[tuple[str, str], list[tuple[Cell, Any]]] = {}
+    for c, dfa in pairs:
+        groups.setdefault((c.task, dfa.to_json()), []).append((c, dfa))
+    out = []
+    for (task, _), members in groups.items():
+        for b in _batches(p, role, [c for c, _ in members], members[0][1]):
+            say(f"[sweep] {task}: the {role} of seeds {b.seeds} in one vmapped program")
+            wall = batched.train_cells(b, lambda s, t=task: say(f"[{t} {role}s] {s}"))
+            out.append({"task": task, "role": role, "seeds": b.seeds, "wall_s": wall,
+                        "devices": len(jax.local_devices())})
+    return out
+
+
+def _batches(p: Plan, role: str, members: list[Cell], dfa: Any) -> list[Any]:
+    """``members`` (one task's) in runs of ``p.batch_seeds``, as
+    :class:`rbil_jax.pipeline.batched.Batch` es of two or more cells. A run whose batch
+    checkpoint exists (a killed sweep's) is kept whole; of the others, a cell that holds a
+    checkpoint of its own (a killed run of its own) is left to its run."""
+    from rbil_jax.pipeline import batched
+
+    def batch(cells: list[Cell]) -> batched.Batch:
+        configs = [c.config for c in cells]
+        return batched.Batch(role, configs, [p.out_dir / c.name for c in cells], dfa,
+                             batched.batch_file(p.out_dir / cells[0].task, role, configs, dfa))
+
+    def runs(cells: list[Cell]) -> list[batched.Batch]:
+        return [batch(cells[k:k + p.batch_seeds]) for k in range(0, len(cells), p.batch_seeds)]
+
+    kept = [b for b in runs(members) if b.checkpoint.exists()]
+    held = {f for b in kept for f in b.folders}
+    rest = [c for c in members if p.out_dir / c.name not in held
+            and not (p.out_dir / c.name / "checkpoints" / f"{role}.msgpack").exists()]
+    return [b for b in kept + (runs(rest) if rest else []) if len(b.folders) > 1]
 
 
 def barrier(name: str, timeout_s: float = BARRIER_TIMEOUT_S) -> None:
@@ -461,7 +549,7 @@ def _values(rows: list[dict], key: str) -> list[float]:
 
 def table_data(p: Plan, parts: list[dict]) -> dict[str, Any]:
     """``sweep.json``'s content from every process's ``{"rows": [[cell index, row]],
-    "wall_s"}``; ``wall_s`` is the slowest process's."""
+    "wall_s", "batches"}``; ``wall_s`` is the slowest process's."""
     rows = dict((i, row) for part in parts for i, row in part["rows"])
     missing = [p.cells[i].name for i in range(len(p.cells)) if i not in rows]
     if missing:
@@ -469,7 +557,9 @@ def table_data(p: Plan, parts: list[dict]) -> dict[str, Any]:
     cells = [rows[i] for i in range(len(p.cells))]
     return strict({
         "game": p.game, "tasks": p.tasks, "seeds": p.seeds, "config": p.config,
-        "bolt": p.bolt, "processes": len(parts), "cells": cells, "per_task": per_task(cells),
+        "bolt": p.bolt, "batch_seeds": p.batch_seeds, "processes": len(parts), "cells": cells,
+        "per_task": per_task(cells),
+        "batches": [b for part in parts for b in part.get("batches", [])],
         "wall_s": max(part["wall_s"] for part in parts),
         "process_wall_s": [part["wall_s"] for part in parts],
     })
@@ -493,7 +583,7 @@ def markdown(data: dict) -> str:
         f"the learner's bolt: {bolt}; {data['processes']} process(es); wall "
         f"{data['wall_s']:.0f} s (the slowest process). Success is judged by the true DFA on "
         "the config's evaluation episodes (sampled actions, as trained); `-` where a figure is "
-        "undefined (null in sweep.json).",
+        "undefined (null in sweep.json)." + _batches_text(data.get("batches") or []),
         "", "## Per task", "",
         _table(["task", "cells", "learner success median", "learner min",
                 "expert success median", "expert min", "expert env steps (median)",
@@ -504,6 +594,16 @@ def markdown(data: dict) -> str:
                 "wall s"], cells),
         "",
     ])
+
+
+def _batches_text(batches: list[dict]) -> str:
+    """The markdown's note of the stages trained with seeds vmapped ("" if none)."""
+    if not batches:
+        return ""
+    done = "; ".join(f"{b['task']} {b['role']}s of seeds {_seed_text(b['seeds'])} "
+                     f"({b['wall_s']:.0f} s, {b['devices']} device(s))" for b in batches)
+    return (f" Trained with seeds vmapped in one program: {done}. A batched cell's wall time "
+            "leaves its batches out.")
 
 
 def _table(header: list[str], rows: list[list[Any]]) -> str:
