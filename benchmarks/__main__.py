@@ -71,6 +71,7 @@ BENCHMARKS = [
     "pipeline",
     "fast_run",
     "default_seeds",
+    "sweep_batch",
     "noisy_learning",
     "continuous",
     "third_party",

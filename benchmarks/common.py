@@ -407,6 +407,25 @@ def bench_parser(doc: str | None, name: str = "", quick_help: str | None = None,
     return p
 
 
+def timed_cli(argv: list[str], cache: Path) -> float:
+    """Wall seconds of ``rbil ARGV`` (``argv`` without the leading ``rbil``) in a fresh
+    process, from start to exit, with its compile cache in ``cache`` (``RBIL_COMPILE_CACHE``;
+    a caller's ``JAX_COMPILATION_CACHE_DIR`` is not passed on).
+
+    Raises:
+      RuntimeError: the command failed (its stderr's end in the message).
+    """
+    env = {**os.environ, "RBIL_COMPILE_CACHE": str(cache)}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    cmd = [sys.executable, "-m", "rbil_jax.cli", *argv]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr[-2000:]}")
+    return wall
+
+
 def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
                      markdown: Callable[[dict[str, Any]], str]) -> None:
     """The command line of a benchmark whose only options are ``--quick`` and ``--smoke``:
@@ -491,6 +510,29 @@ PRESET_SUCCESS = {env: lim for limits in PRESET_GOALS.values() for env, lim in l
 PIPELINE_LIMITS_S = {"sapientino": 120.0, "minecraft": 120.0, "breakout": 600.0}
 SUCCESS_GOALS = {"sapientino": (0.95, 0.95), "minecraft": (0.95, 0.95), "breakout": (0.95, 0.9)}
 CONTINUOUS_SUCCESS = 0.9  # the brax learner's sampled success by the true DFA
+
+
+@dataclass(frozen=True)
+class DefaultRun:
+    """A game's default run over seeds (``benchmarks.default_seeds``): the sweep's game and
+    config, the command it stands for, the (expert, learner) success goal."""
+
+    game: str
+    config: dict
+    command: str
+    goal: tuple[float, float]
+
+
+#: every default run judged over seeds 0-7, by key (goal ``seeds_<key>``): each game's, and
+#: Sapientino's with the continuous (brax) learner
+DEFAULT_RUNS = {
+    **{g: DefaultRun(g, {}, f"rbil run {g} --seed k", goals)
+       for g, goals in SUCCESS_GOALS.items()},
+    "sapientino-continuous": DefaultRun(
+        "sapientino", {"learner": "continuous"},
+        "rbil run sapientino --learner continuous --seed k",
+        (SUCCESS_GOALS["sapientino"][0], CONTINUOUS_SUCCESS)),
+}
 # sample efficiency (issue 22): success judged by the true DFA, within the original code's
 # budgets (its *_config.yaml nb_steps): game -> (expert, learner) env steps
 SAMPLE_SUCCESS = 0.95
@@ -607,10 +649,10 @@ GOALS: list[tuple[str, str, str]] = [
     ("craft_crm_speed", "craft_crm",
      f"craft maps: q_crm >= {CRAFT_SPEEDUP_MIN:g}x the env steps/s of Toro Icarte's tabular CRM "
      "(his code run on the same machine)"),
-    *[(f"seeds_{game}", "default_seeds",
-       f"`rbil run {game} --seed k`, every seed 0-7, reaches its success goal "
-       f"(expert / learner >= {e:g} / {le:g}, true DFA)")
-      for game, (e, le) in SUCCESS_GOALS.items()],
+    *[(f"seeds_{key}", "default_seeds",
+       f"`{d.command}`, every seed 0-7, reaches its success goal "
+       f"(expert / learner >= {d.goal[0]:g} / {d.goal[1]:g}, true DFA)")
+      for key, d in DEFAULT_RUNS.items()],
     ("fast_run", "fast_run",
      f"`rbil run sapientino --expert-algo q_crm --learner-algo q_crm` <= {FAST_RUN_MAX_S:g} s "
      f"end to end on the 2-core CPU (a first run: empty compile cache) at >= "
@@ -1006,14 +1048,14 @@ def _goals_default_seeds(r: dict[str, Any]) -> list[dict[str, Any]]:
     game's success goal; a game not run (or a quick run's one seed) is not measured."""
     games = {e["game"]: e for e in r.get("games", [])}
     out = []
-    for game in SUCCESS_GOALS:
-        e = games.get(game)
+    for key in DEFAULT_RUNS:
+        e = games.get(key)
         if e is None or result_mode(r) != "full" or e["seeds"] != list(range(8)):
-            out.append(goal(f"seeds_{game}", "not measured (seeds 0-7 not run)", None))
+            out.append(goal(f"seeds_{key}", "not measured (seeds 0-7 not run)", None))
             continue
         figure = (f"{e['seeds_met']} of 8 seeds at the goal; least learner success "
                   f"{e['learner_min']:.3f}")
-        out.append(goal(f"seeds_{game}", figure, e["all_met"], value=e["learner_min"]))
+        out.append(goal(f"seeds_{key}", figure, e["all_met"], value=e["learner_min"]))
     return out
 
 

@@ -14,8 +14,9 @@ goal's figure: env and start are deterministic, so the deterministic policy play
 ``benchmarks/results/continuous_learner.gif`` (episodes of its sampled policy).
 
     python -m benchmarks.continuous            # seeds 0, 1 (+ no-heads ablation) + pipeline
-    python -m benchmarks.continuous --quick    # seed 0 with the true bolt for 250k steps, and
-                                               # the pipeline at its quick budgets (timing)
+    python -m benchmarks.continuous --quick    # seed 0 with the true bolt for 100k steps (200
+                                               # episodes judged), and the pipeline at its
+                                               # quick budgets (timing)
     python -m benchmarks.continuous --smoke    # the smoke preset (plumbing only)
 """
 
@@ -31,7 +32,10 @@ NAME = "continuous"
 
 
 def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str = "true bolt",
-             gif: str | None = None) -> dict:
+             gif: str | None = None, episodes: int = 1000) -> dict:
+    """brax PPO with the true bolt (preset ``"rgb"``, ``"smoke"`` under ``smoke``, with
+    ``overrides``), judged on ``episodes`` episodes (64 under ``smoke``) sampled and as many
+    deterministic."""
     import jax
 
     from rbil_jax.envs.sapientino import TASKS
@@ -40,7 +44,7 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
     from rbil_jax.pipeline.rollout import episode_fluents, evaluate
 
     dfa = TASKS["rgb"].dfa()
-    n = 64 if smoke else 1000
+    n = 64 if smoke else episodes
     res = train_continuous(dfa, "smoke" if smoke else "rgb", seed=seed, **(overrides or {}))
     env = BraxAsEnv(res.eval_env)
     key = jax.random.PRNGKey(seed + 1)
@@ -62,7 +66,8 @@ def run_true(seed: int, smoke: bool, overrides: dict | None = None, label: str =
 
 
 #: ``--quick``: the true-bolt run's overrides (sized for the quick harness; not the figure)
-QUICK_TRUE = {"num_timesteps": 250_000, "num_evals": 2}
+QUICK_TRUE = {"num_timesteps": 100_000, "num_evals": 2}
+QUICK_EPISODES = 200
 
 
 def run_pipeline(smoke: bool, quick: bool = False) -> dict:
@@ -106,7 +111,8 @@ def run(quick: bool, smoke: bool = False) -> dict:
     for s in seeds:
         print(f"== true bolt, seed {s}", flush=True)
         rows.append(run_true(s, smoke, QUICK_TRUE if quick else None,
-                             gif="continuous_rgb.gif" if s == 0 else None))
+                             gif="continuous_rgb.gif" if s == 0 else None,
+                             episodes=QUICK_EPISODES if quick else 1000))
         print(f"   sampled {rows[-1]['success_sampled']:.3f}", flush=True)
     if not (quick or smoke):
         print("== ablation: true bolt, seed 1, one shared output layer", flush=True)

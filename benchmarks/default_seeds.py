@@ -1,15 +1,18 @@
 """Every game's default run over seeds 0-7: does the default hold on seeds nobody tuned on?
 
 For each game, one :func:`rbil_jax.sweep` of its default task and config (what ``rbil run GAME
---seed k`` does, the learned bolt included) over the seeds; each cell's row: expert and learner
+--seed k`` does, the learned bolt included) over the seeds, and one of Sapientino with the
+continuous learner (``sapientino-continuous``: ``rbil run sapientino --learner continuous
+--seed k``); each cell's row: expert and learner
 success by the true DFA (the learner's sampled actions, the goal's figure, and greedy), the
 learned DFA's states and equivalence up to acceptance, env steps used and why training
-stopped, wall time. Goal per game: every seed reaches the game's success goal
-(``benchmarks.common.SUCCESS_GOALS``, expert / learner). The sweep folders
+stopped, wall time. Goal per run: every seed reaches its success goal
+(``benchmarks.common.DEFAULT_RUNS``, expert / learner). The sweep folders
 (``$RBIL_DEFAULT_SEEDS_DIR``, default ``runs/default_seeds``) make a killed run resumable.
 
     python -m benchmarks.default_seeds --games sapientino minecraft   # seeds 0-7 each
     python -m benchmarks.default_seeds --merge --games breakout       # add a game, keep others
+    python -m benchmarks.default_seeds --merge --games sapientino-continuous  # the brax learner
     python -m benchmarks.default_seeds --quick    # sapientino seed 0, quick budgets (timing)
     python -m benchmarks.default_seeds --smoke    # the same, XLA's cheapest code (plumbing)
 """
@@ -20,26 +23,28 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import SUCCESS_GOALS, machine_info, md_table, merge_main, sweep_folder
+from benchmarks.common import DEFAULT_RUNS, machine_info, md_table, merge_main, sweep_folder
 
 NAME = "default_seeds"
-GAMES = list(SUCCESS_GOALS)
+GAMES = list(DEFAULT_RUNS)
 SEEDS = list(range(8))
 
 
-def run_game(game: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, Any]:
-    """One sweep of ``game``'s default run over ``seeds``: its rows and whether every seed
-    reached the game's goal."""
+def run_game(key: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, Any]:
+    """One sweep of the default run ``key`` (:data:`~benchmarks.common.DEFAULT_RUNS`) over
+    ``seeds``: its rows and whether every seed reached its goal."""
     from rbil_jax import sweep
 
-    folder = sweep_folder("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds", game, tmp, small)
-    res = sweep(game, None, seeds, out_dir=folder, config={"quick": small}, progress=print)
-    want_expert, want_learner = SUCCESS_GOALS[game]
+    d = DEFAULT_RUNS[key]
+    folder = sweep_folder("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds", key, tmp, small)
+    res = sweep(d.game, None, seeds, out_dir=folder, config={**d.config, "quick": small},
+                progress=print)
+    want_expert, want_learner = d.goal
     rows = sorted(res.rows, key=lambda r: r["seed"])
     ok = [r["expert_success"] >= want_expert and r["learner_success"] >= want_learner
           for r in rows]
     learner = [r["learner_success"] for r in rows]
-    return {"game": game, "task": rows[0]["task"], "seeds": [r["seed"] for r in rows],
+    return {"game": key, "task": rows[0]["task"], "seeds": [r["seed"] for r in rows],
             "rows": rows, "seeds_met": int(sum(ok)), "all_met": all(ok),
             "learner_min": min(learner), "wall_s": res.data["wall_s"],
             "measured": machine_info()["date"]}
@@ -81,7 +86,7 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{len(e['seeds'])}", _f(e["learner_min"]),
                 "met" if e["all_met"] else "not met", e["measured"]]
                for e in result["games"]]
-    goals = ", ".join(f"{g} >= {a:g} / {b:g}" for g, (a, b) in SUCCESS_GOALS.items())
+    goals = ", ".join(f"{k} >= {d.goal[0]:g} / {d.goal[1]:g}" for k, d in DEFAULT_RUNS.items())
     return "\n".join([
         "## Every game's default run over seeds", "",
         md_table(["game", "seeds", "seeds at the goal", "least learner success",
@@ -89,7 +94,8 @@ def markdown(result: dict[str, Any]) -> str:
         md_table(["game / task", "seed", "expert success", "learner success (greedy)",
                   "learned DFA states (≡ true up to acceptance)",
                   "env steps expert / learner (stop)", "wall s"], rows), "",
-        "Each game's default task and config (`rbil run GAME --seed k`, the learned bolt), one "
+        "Each game's default task and config (`rbil run GAME --seed k`, the learned bolt; "
+        "`sapientino-continuous`: `rbil run sapientino --learner continuous --seed k`), one "
         "cell of `rbil_jax.sweep` per seed; success judged by the true DFA on the config's "
         f"evaluation episodes (the learner's sampled actions: the goal's figure). Goals "
         f"(expert / learner): {goals}. Each game's rows were measured at its own date "

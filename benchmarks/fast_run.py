@@ -15,16 +15,18 @@ judged on the cold runs; the warm ones are reported beside them.
 from __future__ import annotations
 
 import json
-import os
 import statistics
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import FAST_RUN_MAX_S, FAST_RUN_SUCCESS, md_table, quick_smoke_main
+from benchmarks.common import (
+    FAST_RUN_MAX_S,
+    FAST_RUN_SUCCESS,
+    md_table,
+    quick_smoke_main,
+    timed_cli,
+)
 
 NAME = "fast_run"
 GAME = "sapientino"
@@ -40,14 +42,7 @@ def command(seed: int, out: Path, smoke: bool) -> list[str]:
 def timed_run(seed: int, out: Path, cache: Path, smoke: bool) -> dict[str, Any]:
     """One run in a fresh process with its compile cache in ``cache``: wall seconds, the
     report's success rates and its own total."""
-    env = {**os.environ, "RBIL_COMPILE_CACHE": str(cache)}
-    env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    cmd = [sys.executable, "-m", "rbil_jax.cli", *command(seed, out, smoke)[1:]]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr[-2000:]}")
+    wall = timed_cli(command(seed, out, smoke)[1:], cache)
     report = json.loads((out / "report.json").read_text())
     return {"seconds": wall, "report_total_s": report["timings_s"]["total"],
             "expert_success": report["expert"]["success_rate"],

@@ -22,8 +22,8 @@ A plot goes to ``<results>/scaling.png`` (``scaling.<backend>.png`` off the CPU)
 Run from the repository root::
 
     python -m benchmarks.scaling            # all sizes (16384 envs included)
-    python -m benchmarks.scaling --quick    # env up to 4096 envs; PPO at 256 and 4096 envs, 1 and
-                                            # 16 seeds; 2 updates, 3 repeats
+    python -m benchmarks.scaling --quick    # env up to 4096 envs; PPO at 256 envs, 1 and 16
+                                            # seeds; 2 updates, 2 repeats
     python -m benchmarks.scaling --smoke    # 64/256 envs, 1 update (seconds; harness check)
 """
 
@@ -71,9 +71,9 @@ def sizes(quick: bool, smoke: bool) -> dict[str, Any]:
                     env_steps=16, updates=1, repeats=1)
     if quick:
         # sized for the quick harness: each PPO size is one compile (about 6 s on 2 cores)
-        return dict(env_num_envs=NUM_ENVS[:4], ppo_num_envs=[SEED_NUM_ENVS, NUM_ENVS[3]],
+        return dict(env_num_envs=NUM_ENVS[:4], ppo_num_envs=[SEED_NUM_ENVS],
                     seeds=[SEEDS[0], SEEDS[-1]], seed_num_envs=SEED_NUM_ENVS, env_steps=64,
-                    updates=2, repeats=3)
+                    updates=2, repeats=2)
     return dict(env_num_envs=NUM_ENVS, ppo_num_envs=NUM_ENVS, seeds=SEEDS,
                 seed_num_envs=SEED_NUM_ENVS, env_steps=128, updates=4, repeats=3)
 

@@ -806,6 +806,8 @@ def test_default_seeds_goal_needs_every_seed_at_the_goal():
     assert goals["seeds_minecraft"]["met"] is False
     assert "7 of 8" in goals["seeds_minecraft"]["figure"]
     assert goals["seeds_breakout"]["met"] is None  # not run
+    assert goals["seeds_sapientino-continuous"]["met"] is None
+    assert "--learner continuous" in goals["seeds_sapientino-continuous"]["goal"]
     few = {"mode": "full", "games": [game("sapientino", [row(0), row(1)])]}
     assert common.goals_for("default_seeds", few)[0]["met"] is None
     quick = {**full, "mode": "quick"}
