@@ -3,7 +3,8 @@
 One file per concept: :mod:`.games` (the registry), :mod:`.config` (:class:`ImitationConfig`),
 :mod:`.rollout` (the one masked rollout and the DFA verdict's schema), :mod:`.training`
 (chunked, checkpointed PPO), :mod:`.stages` (the five stages), :mod:`.run` (:func:`imitate`
-and resume), :mod:`.artifacts` (files, plots, GIF, summary).
+and resume), :mod:`.artifacts` (files, plots, GIF, summary), :mod:`.sweep` (grids of runs) and
+:mod:`.batched` (a sweep's seeds vmapped inside a stage).
 """
 
 from rbil_jax.pipeline.config import ImitationConfig
