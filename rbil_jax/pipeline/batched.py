@@ -31,7 +31,8 @@ import numpy as np
 
 from rbil_jax.io import atomic_write_bytes, check_leaves
 from rbil_jax.learners.ppo import check_finite
-from rbil_jax.pipeline.training import Budget, concat, save_run
+from rbil_jax.pipeline.rollout import where_rows
+from rbil_jax.pipeline.training import Budget, concat, save_run, stop_reason
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,15 +60,9 @@ def seed_sharding(n: int) -> tuple[Any, int]:
     return NamedSharding(mesh, PartitionSpec("seeds")), n + (-n) % len(devices)
 
 
-def _reason(metrics: list[dict[str, np.ndarray]], n_total: int, budget: Budget | None
-            ) -> str | None:
-    """Why a seed with these chunks of metrics stops (as ``train_chunked`` decides), or None."""
-    done = sum(len(m["env_steps"]) for m in metrics)
-    if done >= n_total:
-        return "budget"
-    if budget is None or not metrics:
-        return None
-    return budget.stop(concat(metrics)["goal_success"], n_total)
+def _updates(chunks: list[dict[str, np.ndarray]]) -> int:
+    """The updates a seed has run: the rows of its chunks of metrics."""
+    return sum(len(c["env_steps"]) for c in chunks)
 
 
 def _chunk_fn(trainer: Any) -> Callable:
@@ -79,11 +74,7 @@ def _chunk_fn(trainer: Any) -> Callable:
             return jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=n)
 
         new, metrics = jax.vmap(scan)(runner)
-
-        def keep(a: jax.Array, b: jax.Array) -> jax.Array:
-            return jnp.where(active.reshape(active.shape + (1,) * (a.ndim - 1)), a, b)
-
-        return jax.tree.map(keep, new, runner), metrics
+        return jax.tree.map(lambda a, b: where_rows(active, a, b), new, runner), metrics
 
     return jax.jit(chunk, static_argnums=2)
 
@@ -114,25 +105,28 @@ def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Pat
         runner, metrics = load_batch(checkpoint, runner, n_seeds)
         runner = jax.device_put(runner, sharding)
     run, say, t0 = _chunk_fn(trainer), progress or (lambda s: None), time.perf_counter()
-    reasons = [_reason(m, n_total, budget) for m in metrics]
-    while any(r is None for r in reasons):
-        active = np.asarray([r is None for r in reasons] + [False] * (padded - n_seeds))
-        done = max(sum(len(c["env_steps"]) for c in m)
-                   for m, r in zip(metrics, reasons, strict=True) if r is None)
+    def reasons() -> list[str | None]:
+        return [stop_reason(m, _updates(m), n_total, budget) for m in metrics]
+
+    why = reasons()
+    while any(r is None for r in why):
+        active = np.asarray([r is None for r in why] + [False] * (padded - n_seeds))
+        done = max(_updates(m) for m, r in zip(metrics, why, strict=True) if r is None)
         runner, m = run(runner, jax.device_put(active, sharding), min(chunk, n_total - done))
         m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
         for s in np.flatnonzero(active):
             mine = {k: v[s] for k, v in m.items()}
             check_finite(mine)
             metrics[s].append(mine)
-        reasons = [_reason(x, n_total, budget) for x in metrics]
+        why = reasons()
         if checkpoint is not None:
             save_batch(checkpoint, runner, metrics)
-        say(f"{sum(r is None for r in reasons)} of {n_seeds} seeds training; "
+        say(f"{sum(r is None for r in why)} of {n_seeds} seeds training; "
             f"{done + len(m['env_steps'][0]):,} of {n_total:,} updates "
             f"({time.perf_counter() - t0:.0f} s)")
-    return [SeedRun(jax.tree.map(lambda x, s=s: np.asarray(x[s]), jax.device_get(runner)),
-                    concat(metrics[s]), reasons[s]) for s in range(n_seeds)]
+    host = jax.device_get(runner)  # once, not per seed
+    return [SeedRun(jax.tree.map(lambda x, s=s: np.asarray(x[s]), host), concat(metrics[s]),
+                    why[s]) for s in range(n_seeds)]
 
 
 def save_batch(path: Path, runner: Any, metrics: list[list[dict[str, np.ndarray]]]) -> None:

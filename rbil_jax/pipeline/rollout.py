@@ -52,6 +52,11 @@ class Episodes:
                         self.returns[start:stop], states)
 
 
+def where_rows(active: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
+    """``new`` where ``active`` (``bool[N]``, one per leading row), else ``old``."""
+    return jnp.where(active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
+
+
 def horizon(params: Any) -> int:
     """The episode horizon of env ``params`` (``max_steps_in_episode``).
 
@@ -99,9 +104,6 @@ def rollout_fn(
     v_trunc = jax.vmap(env.is_truncated, in_axes=(0, None))
     v_fluents = jax.vmap(env.fluents)
 
-    def keep(active: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
-        return jnp.where(active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
-
     def body(act_params: Any, c: dict) -> dict:
         key, k_act, k_step = jax.random.split(c["key"], 3)
         action = act(act_params, k_act, c["obs"])
@@ -111,9 +113,9 @@ def rollout_fn(
         ended = jnp.logical_or(jnp.asarray(term, bool), v_trunc(state, params))
         r = jnp.asarray(info.get("unshaped_reward", reward), jnp.float32)
         fl = jnp.logical_and(jnp.asarray(v_fluents(state), bool), active[:, None])
-        state = jax.tree.map(lambda a, b: keep(active, a, b), state, c["state"])
+        state = jax.tree.map(lambda a, b: where_rows(active, a, b), state, c["state"])
         out = dict(
-            obs=keep(active, flat(obs, 1), c["obs"]), state=state, key=key, t=c["t"] + 1,
+            obs=where_rows(active, flat(obs, 1), c["obs"]), state=state, key=key, t=c["t"] + 1,
             done=jnp.logical_or(c["done"], ended), ret=c["ret"] + jnp.where(active, r, 0.0),
             length=c["length"] + active.astype(jnp.int32), fl=c["fl"].at[c["t"]].set(fl),
         )

@@ -405,9 +405,10 @@ def run_batches(p: Plan, cells: list[Cell], say: Callable[[str], None]) -> list[
     from rbil_jax.pipeline import stages
     from rbil_jax.pipeline.run import RunDir, learn_bolt
 
-    todo = [c for c in cells if cell_state(c, p.out_dir / c.name) != "finished"]
+    states = {c.name: cell_state(c, p.out_dir / c.name) for c in cells}
+    todo = [c for c in cells if states[c.name] != "finished"]
     for c in todo:  # each cell's folder as its run opens it (config written, stale files gone)
-        RunDir(p.out_dir / c.name, c.config, cell_state(c, p.out_dir / c.name) == "partial")
+        RunDir(p.out_dir / c.name, c.config, states[c.name] == "partial")
     true = {c.name: stages.true_task(c.config)[1] for c in todo}
     done: list[dict] = []
     if p.bolt == "learned":

@@ -113,11 +113,7 @@ def train_chunked(
     done, t0 = int(runner.update), time.perf_counter()
 
     def reason() -> str | None:
-        if done >= n_total:
-            return "budget"
-        if budget is None or not metrics:
-            return None
-        return budget.stop(concat(metrics)["goal_success"], n_total)
+        return stop_reason(metrics, done, n_total, budget)
 
     while reason() is None:
         n = min(chunk, n_total - done)
@@ -135,6 +131,18 @@ def train_chunked(
                             ret=float(m["episode_return"][-1]),
                             steps_per_s=float(steps / max(time.perf_counter() - t0, 1e-9)))
     return trainer.policy(runner), concat(metrics), reason()
+
+
+def stop_reason(chunks: list[dict[str, np.ndarray]], done: int, n_total: int,
+                budget: Budget | None) -> str | None:
+    """Why training stops after ``done`` of ``n_total`` updates whose metrics are ``chunks``
+    (``"budget"`` at ``n_total``, else ``budget``'s rule: :meth:`Budget.stop`), or ``None``
+    to go on."""
+    if done >= n_total:
+        return "budget"
+    if budget is None or not chunks:
+        return None
+    return budget.stop(concat(chunks)["goal_success"], n_total)
 
 
 def concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
