@@ -645,11 +645,13 @@ class BraxBoltPipelineState:
     brax's ``AutoResetWrapper`` restores ``pipeline_state`` and ``obs`` (from its ``first_*``
     copies) when an episode ends but leaves ``state.info`` as it was; ``first`` travels in the
     pipeline state, so it comes back true on an auto-reset and tells the bolt to restart its
-    DFA state from the initial one.
+    DFA state from the episode's start: ``start_q`` (``int32[G]``), drawn by ``reset`` under
+    the wrapper's ``dfa_start_share`` (None without one: the initial states).
     """
 
     env: Any
     first: jax.Array
+    start_q: jax.Array | None = None
 
 
 class BraxBoltWrapper:
@@ -672,6 +674,12 @@ class BraxBoltWrapper:
         flat ``float32[d]`` array.
       bolt: the :class:`RestrainingBolt` (its ``fail_reward``: a negative value counters PPO's
         "fail fast to stop paying the step cost").
+      dfa_start_share: the share of episodes (by ``reset``'s key) that start each goal's DFA
+        in a state drawn uniformly from its live ones (reachable from the initial state,
+        neither accepting nor a rejecting sink) instead of the initial one: an exploration
+        start for training, so that a policy head of a later DFA state learns its sub-goal
+        without first reaching that state (0, the default: every episode starts at the
+        initial states; evaluate with 0).
 
     State layout: ``obs`` is ``float32[d + sum_g Q_g]`` (env obs, then one-hot of each goal's
     DFA state); ``pipeline_state`` is a :class:`BraxBoltPipelineState`; ``info`` gains
@@ -683,29 +691,61 @@ class BraxBoltWrapper:
     a goal fails), so brax's episode metrics sum them per episode.
 
     Raises:
-      ValueError: no fluent sensors, bad names, a DFA over a fluent the env lacks.
+      ValueError: no fluent sensors, bad names, a DFA over a fluent the env lacks, a
+        ``dfa_start_share`` outside ``[0, 1]``.
     """
 
     _cls: Any = None
 
     def __new__(cls, env: Any, bolt: RestrainingBolt, fluents_fn: Any = None,
-                fluent_names: Sequence[str] | None = None) -> Any:
+                fluent_names: Sequence[str] | None = None, dfa_start_share: float = 0.0) -> Any:
         if BraxBoltWrapper._cls is None:
             BraxBoltWrapper._cls = _make_brax_bolt_class()
-        return BraxBoltWrapper._cls(env, bolt, fluents_fn, fluent_names)
+        return BraxBoltWrapper._cls(env, bolt, fluents_fn, fluent_names, dfa_start_share)
+
+
+def live_states(tables: BoltTables) -> np.ndarray:
+    """``bool[G, Qmax]``: each goal's DFA states reachable from its initial state (on the
+    tables' symbols) that are neither accepting nor a rejecting sink."""
+    trans = np.asarray(tables.transitions)
+    live = np.zeros(trans.shape[:2], bool)
+    for g, n in enumerate(tables.n_states):
+        seen, todo = {int(tables.initial[g])}, [int(tables.initial[g])]
+        while todo:
+            nxt = {int(x) for x in trans[g, todo.pop()]} - seen
+            seen |= nxt
+            todo.extend(nxt)
+        for q in seen:
+            live[g, q] = q < n and not (bool(tables.accepting[g, q]) or bool(tables.sink[g, q]))
+    return live
 
 
 class _BraxBolt:
     """The methods of :class:`BraxBoltWrapper`, mixed into brax's ``Wrapper`` on first use."""
 
-    def __init__(self, env, bolt, fluents_fn, fluent_names):
+    def __init__(self, env, bolt, fluents_fn, fluent_names, dfa_start_share):
         super().__init__(env)
+        share = float(dfa_start_share)
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"dfa_start_share must be in [0, 1], got {dfa_start_share!r}")
         fluents_fn, names = bolt_sensors(env, bolt, fluents_fn, fluent_names)
         self.bolt = bolt
         self.fluent_names = names
         self._fluents_fn = fluents_fn
         self.tables = bolt.tables(names, feasible_symbols(env, len(names)))
         self._n_q = int(sum(self.tables.n_states))
+        self.dfa_start_share = share
+        live = live_states(self.tables)  # a goal without live states keeps its initial one
+        self._start_logits = jnp.asarray(np.where(live, 0.0, -np.inf), jnp.float32)
+        self._has_live = jnp.asarray(live.any(axis=1))
+
+    def _start(self, rng: jax.Array) -> BoltState:
+        """The bolt state an episode starts in (:class:`BraxBoltWrapper`'s ``dfa_start_share``)."""
+        init = bolt_reset(self.tables)
+        k_coin, k_q = jax.random.split(rng)
+        drawn = jax.random.categorical(k_q, self._start_logits, axis=-1).astype(jnp.int32)
+        use = (jax.random.uniform(k_coin) < self.dfa_start_share) & self._has_live
+        return BoltState(q=jnp.where(use, drawn, init.q), paid=init.paid)
 
     @property
     def observation_size(self) -> int:
@@ -731,8 +771,12 @@ class _BraxBolt:
         return jnp.concatenate([jnp.asarray(obs, jnp.float32), dfa_one_hot(self.tables, q)])
 
     def reset(self, rng: jax.Array) -> Any:
+        if self.dfa_start_share > 0:
+            rng, k_start = jax.random.split(rng)
+            b = self._start(k_start)
+        else:
+            b = bolt_reset(self.tables)
         s = self.env.reset(rng)
-        b = bolt_reset(self.tables)
         g = jnp.arange(b.q.shape[0])
         zero = jnp.float32(0.0)
         info = {
@@ -745,8 +789,10 @@ class _BraxBolt:
         }
         metrics = {**s.metrics, "goal_reward": zero, "shaping": zero,
                    "bolt_accepted": zero, "bolt_failed": zero}
+        start = b.q if self.dfa_start_share > 0 else None
         return s.replace(
-            pipeline_state=BraxBoltPipelineState(env=s.pipeline_state, first=jnp.bool_(True)),
+            pipeline_state=BraxBoltPipelineState(env=s.pipeline_state, first=jnp.bool_(True),
+                                                 start_q=start),
             obs=self._obs(s.obs, b.q), info=info, metrics=metrics,
         )
 
@@ -754,8 +800,9 @@ class _BraxBolt:
         ps = state.pipeline_state
         init = bolt_reset(self.tables)
         first = ps.first
+        start_q = init.q if ps.start_q is None else ps.start_q
         b = BoltState(
-            q=jnp.where(first, init.q, state.info["dfa_state"]),
+            q=jnp.where(first, start_q, state.info["dfa_state"]),
             paid=jnp.where(first, init.paid, state.info["bolt_paid"]),
         )
         env_obs = state.obs[: state.obs.shape[-1] - self._n_q]
@@ -782,7 +829,7 @@ class _BraxBolt:
                    "bolt_failed": newly_failed.astype(jnp.float32)}
         return inner.replace(
             pipeline_state=BraxBoltPipelineState(env=inner.pipeline_state,
-                                                 first=jnp.bool_(False)),
+                                                 first=jnp.bool_(False), start_q=ps.start_q),
             obs=self._obs(inner.obs, b2.q),
             reward=reward,
             done=ends.astype(jnp.float32),

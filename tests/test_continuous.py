@@ -460,6 +460,71 @@ def test_random_start_covers_the_plane():
     np.testing.assert_array_equal(env.reset(KEY).obs, env.reset(KEY).obs)  # same key, same
 
 
+def _rgb_states():
+    """The true rgb DFA's initial, after-red and after-green states (brax fluent order)."""
+    fl = ContinuousSapientino().fluent_names
+    delta = np.asarray(RGB.transitions)
+    q0 = int(RGB.initial)
+    q_red = int(delta[q0, 1 << fl.index("red")])
+    return q0, q_red, int(delta[q_red, 1 << fl.index("green")])
+
+
+def test_live_states_are_the_reachable_undecided_ones():
+    from rbil_jax.bolt import live_states
+
+    env = BraxBoltWrapper(ENV, RestrainingBolt([(RGB, 1.0)]))
+    live = live_states(env.tables)
+    assert live.shape == (1, RGB.n_states)
+    assert set(np.flatnonzero(live[0]).tolist()) == set(_rgb_states())
+
+
+def test_dfa_start_share_draws_live_states_and_keeps_them_through_auto_reset():
+    bolt = RestrainingBolt([(RGB, 1.0)], shaping=False)
+    env = BraxBoltWrapper(ENV, bolt, dfa_start_share=1.0)
+    keys = jax.random.split(KEY, 300)
+    s = jax.jit(jax.vmap(env.reset))(keys)
+    q = np.asarray(s.info["dfa_state"])[:, 0]
+    assert set(q.tolist()) == set(_rgb_states())  # every live state, nothing else
+    np.testing.assert_array_equal(np.asarray(s.pipeline_state.start_q)[:, 0], q)
+    np.testing.assert_array_equal(np.argmax(np.asarray(s.obs)[:, -RGB.n_states:], 1), q)
+    # an idle step keeps each episode in its drawn state; an auto-reset restores it
+    wrapped = brax_training.AutoResetWrapper(brax_training.EpisodeWrapper(env, 3, 1))
+    w = jax.jit(jax.vmap(wrapped.reset))(keys[:16])
+    step = jax.jit(jax.vmap(wrapped.step))
+    idle = jnp.zeros((16, 3), jnp.float32).at[:, 2].set(-1.0)
+    start = np.asarray(w.info["dfa_state"])
+    for _ in range(3):
+        w = step(w, idle)
+        np.testing.assert_array_equal(np.asarray(w.info["dfa_state"]), start)
+    assert np.asarray(w.pipeline_state.first).all()  # the episode ended and auto-reset
+    w = step(w, idle)
+    np.testing.assert_array_equal(np.asarray(w.info["dfa_state"]), start)
+
+
+def test_dfa_start_share_zero_is_the_initial_start_and_half_mixes():
+    plain = BraxBoltWrapper(ENV, RestrainingBolt([(RGB, 1.0)]))
+    zero = BraxBoltWrapper(ENV, RestrainingBolt([(RGB, 1.0)]), dfa_start_share=0.0)
+    a, b = plain.reset(KEY), zero.reset(KEY)
+    np.testing.assert_array_equal(np.asarray(a.obs), np.asarray(b.obs))
+    assert b.pipeline_state.start_q is None
+    half = BraxBoltWrapper(ENV, RestrainingBolt([(RGB, 1.0)]), dfa_start_share=0.5)
+    q = np.asarray(jax.vmap(half.reset)(jax.random.split(KEY, 400)).info["dfa_state"])[:, 0]
+    at_initial = (q == int(RGB.initial)).mean()  # 1/2 + 1/2 * 1/3 in expectation
+    assert 0.55 < at_initial < 0.78
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="dfa_start_share"):
+            BraxBoltWrapper(ENV, RestrainingBolt([(RGB, 1.0)]), dfa_start_share=bad)
+
+
+def test_the_training_env_starts_in_live_states_and_the_eval_env_does_not():
+    from rbil_jax.learners.brax_ppo import PRESETS_BRAX, train_continuous
+
+    assert PRESETS_BRAX["rgb"]["dfa_start_share"] > 0
+    res = train_continuous(RGB, "smoke", seed=0, dfa_start_share=0.5)
+    assert res.env.dfa_start_share == 0.5 and res.eval_env.dfa_start_share == 0.0
+    assert res.config["dfa_start_share"] == 0.5
+
+
 def test_sampled_evaluation_needs_a_result_and_plays_other_episodes():
     from rbil_jax.learners.brax_ppo import brax_actor, train_continuous
 

@@ -32,8 +32,10 @@ from rbil_jax.envs.continuous import ContinuousSapientino
 #: ``fail_reward``: the bolt's rewards on acceptance and on entering a rejecting sink;
 #: ``shaping``, ``terminate_on``: the bolt's (see :class:`~rbil_jax.bolt.RestrainingBolt`);
 #: ``dfa_heads``: one output layer per DFA state (:func:`make_dfa_head_networks`);
-#: ``random_start``: train from uniform random poses (brax's evals and the pipeline's
-#: evaluation use the fixed start); the rest goes to ``brax.training.agents.ppo.train``.
+#: ``random_start``: train from uniform random poses; ``dfa_start_share``: the share of
+#: training episodes that start in a random live DFA state (``BraxBoltWrapper``'s); brax's
+#: evals and the pipeline's evaluation use the fixed start and the initial DFA state; the rest
+#: goes to ``brax.training.agents.ppo.train``.
 PRESETS_BRAX: dict[str, dict[str, Any]] = {
     # a few seconds: checks that everything runs (tests)
     "smoke": dict(
@@ -48,8 +50,8 @@ PRESETS_BRAX: dict[str, dict[str, Any]] = {
         unroll_length=20, num_updates_per_batch=4, num_evals=9, num_eval_envs=256,
         hidden=(128, 128), learning_rate=3e-4, entropy_cost=3e-2, discounting=0.99,
         gae_lambda=0.95, normalize_observations=False, reward_scaling=1.0,
-        clipping_epsilon=0.2, max_grad_norm=0.5, goal_reward=30.0, fail_reward=-3.0,
-        shaping="progress", dfa_heads=True, random_start=True,
+        clipping_epsilon=0.2, max_grad_norm=0.5, goal_reward=30.0, fail_reward=-1.0,
+        shaping="progress", dfa_heads=True, random_start=True, dfa_start_share=0.5,
     ),
 }
 
@@ -166,13 +168,15 @@ def make_dfa_head_networks(
 
 
 def make_bolted_env(dfa: DFA, env_kwargs: dict[str, Any] | None = None,
-                    goal_reward: float = 1.0, **bolt_kwargs: Any) -> Any:
+                    goal_reward: float = 1.0, dfa_start_share: float = 0.0,
+                    **bolt_kwargs: Any) -> Any:
     """``BraxBoltWrapper(ContinuousSapientino(**env_kwargs),
-    RestrainingBolt([(dfa, goal_reward)], **bolt_kwargs))``; ``bolt_kwargs`` are
-    :class:`RestrainingBolt` options (``fail_reward``, ``shaping``, ``terminate_on``,
-    ``gamma``)."""
+    RestrainingBolt([(dfa, goal_reward)], **bolt_kwargs), dfa_start_share=...)``;
+    ``bolt_kwargs`` are :class:`RestrainingBolt` options (``fail_reward``, ``shaping``,
+    ``terminate_on``, ``gamma``)."""
     env = ContinuousSapientino(**(env_kwargs or {}))
-    return BraxBoltWrapper(env, RestrainingBolt([(dfa, float(goal_reward))], **bolt_kwargs))
+    return BraxBoltWrapper(env, RestrainingBolt([(dfa, float(goal_reward))], **bolt_kwargs),
+                           dfa_start_share=dfa_start_share)
 
 
 def _split_preset(preset: str, overrides: dict[str, Any]):
@@ -188,12 +192,13 @@ def _split_preset(preset: str, overrides: dict[str, Any]):
             "gamma": float(cfg.get("discounting", 0.99))}
     bolt.update({k: cfg.pop(k) for k in ("shaping", "terminate_on") if k in cfg})
     env = {"random_start": bool(cfg.pop("random_start", False))}
+    start_share = float(cfg.pop("dfa_start_share", 0.0))
     from brax.training.agents.ppo import train as ppo
 
     bad = sorted(set(cfg) - set(inspect.signature(ppo.train).parameters))
     if bad:
         raise ValueError(f"unknown brax PPO option(s) {bad}")
-    return cfg, hidden, dfa_heads, bolt, env, full
+    return cfg, hidden, dfa_heads, bolt, env, start_share, full
 
 
 def train_continuous(
@@ -222,10 +227,10 @@ def train_continuous(
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
 
-    cfg, hidden, dfa_heads, bolt, env_kw, full = _split_preset(preset, overrides)
+    cfg, hidden, dfa_heads, bolt, env_kw, start_share, full = _split_preset(preset, overrides)
     env_kw = {**env_kw, **(env_kwargs or {})}
     bolt = {**bolt, **(bolt_kwargs or {})}
-    env = make_bolted_env(dfa, env_kw, **bolt)
+    env = make_bolted_env(dfa, env_kw, dfa_start_share=start_share, **bolt)
     eval_env = make_bolted_env(dfa, {**env_kw, "random_start": False}, **bolt)
     if dfa_heads:
         network_factory = functools.partial(
