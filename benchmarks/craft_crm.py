@@ -4,7 +4,9 @@ cross-product Q-learning.
 His setting (RodrigoToroIcarte/reward_machines, ``scripts/run_craft.sh``): maps M1 ... M10, 6
 seeds each, 2M env steps, gamma 0.9, tabular Q-learning with his grid defaults (lr 0.5,
 epsilon 0.1, q_init 2, random ties), multi-task episodes (his ten craft reward machines, one
-per episode). Ours: ``rbil_jax.learners.q_crm`` with the ``"craft"`` preset on
+per episode). Ours: ``rbil_jax.learners.q_crm`` with the ``"craft"`` preset (his setting with
+lr 1, chosen on map M0, which this benchmark leaves out; the full run also runs his lr 0.5,
+:data:`HIS_LR`) on
 ``make("craft", map=M, n_tasks=10)`` (his maps converted, ``rbil_jax/envs/craft_maps``) behind a
 bolt on :func:`rbil_jax.envs.craft.multitask_dfa` of the ten tasks (goal reward 1, no shaping,
 terminate on acceptance); 16 envs in one vmap, the 6 seeds of a map in one vmap.
@@ -59,6 +61,8 @@ ENV_VAR = REWARD_MACHINES.env_var
 TICK, WINDOW = 10_000, 1000  # his steps_tic and num_episodes_avg
 HIS_AGENTS = {"crm": "CRM", "hrm": "HRM", "ql": "Q-learning (cross-product)"}
 LEVELS = (0.3, 0.9, 0.99)
+OURS = "ours: q_crm"
+HIS_LR = ("ours: q_crm at his lr 0.5", {"lr": 0.5})  # the full run's like-for-like row
 INFO_KEYS = ("returned_episode", "returned_episode_success", "returned_episode_length", "task")
 SIZES = {  # maps, seeds, env steps, updates per chunk
     "smoke": (("M1",), 1, 16 * 64 * 10, 5),
@@ -72,9 +76,11 @@ SIZES = {  # maps, seeds, env steps, updates per chunk
 # --------------------------------------------------------------------------------------------
 
 
-def craft_setup(grid_map: str, steps: int) -> tuple[Any, Any, Any, np.ndarray]:
+def craft_setup(grid_map: str, steps: int, overrides: dict[str, Any] | None = None
+                ) -> tuple[Any, Any, Any, np.ndarray]:
     """``(bolted env, env params, q_crm config, optimal reward per step float64[10])`` of a
-    map: the multi-task craft env behind the multi-task bolt, his normalisation."""
+    map: the multi-task craft env behind the multi-task bolt, his normalisation; ``overrides``
+    replace fields of the preset's config."""
     from rbil_jax.bolt import BoltWrapper, RestrainingBolt
     from rbil_jax.envs.base import make
     from rbil_jax.envs.craft import (
@@ -86,7 +92,8 @@ def craft_setup(grid_map: str, steps: int) -> tuple[Any, Any, Any, np.ndarray]:
     )
     from rbil_jax.learners.presets import learner_preset
 
-    config = learner_preset("q_crm", "craft").replace(total_timesteps=steps)
+    config = learner_preset("q_crm", "craft").replace(total_timesteps=steps,
+                                                      **(overrides or {}))
     env, params = make("craft", map=grid_map, n_tasks=10)
     dfas = task_dfas(env.items)
     single = CraftEnv(map=grid_map)
@@ -122,13 +129,14 @@ def rolling(episodes: np.ndarray, total_steps: int) -> np.ndarray:
     return np.where(n > 0, (cs[n] - cs[lo]) / np.maximum(n - lo, 1), 0.0)
 
 
-def run_map(grid_map: str, seeds: int, steps: int, chunk: int) -> dict[str, Any]:
+def run_map(grid_map: str, seeds: int, steps: int, chunk: int,
+            overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train ``seeds`` seeds on one map (one vmap), chunk by chunk; their curves, wall time."""
     import jax
 
     from rbil_jax.learners.q_crm import make_train
 
-    benv, params, config, optimal = craft_setup(grid_map, steps)
+    benv, params, config, optimal = craft_setup(grid_map, steps, overrides)
     trainer = make_train(config, benv, params, info_keys=INFO_KEYS)
     run = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None,
                                                   length=chunk)))
@@ -384,6 +392,14 @@ def run(quick: bool, smoke: bool = False, reward_machines: str | None = None) ->
     wall = time.perf_counter() - t0
     curves = [c for r in per_map for c in r["curves"]]
     rows = percentiles(curves)
+    variants = {}
+    if mode == "full":
+        label, over = HIS_LR
+        v_maps = [run_map(m, seeds, steps, chunk, over) for m in maps]
+        v_rows = percentiles([c for r in v_maps for c in r["curves"]])
+        variants[label] = {"overrides": over, "ours": v_rows, "per_map": v_maps,
+                           "first_reaching": {str(x): first_reaching(v_rows, x)
+                                              for x in LEVELS}}
     his = his_part(path, mode)
     result = {
         "quick": quick, "smoke": smoke, "maps": list(maps), "seeds": seeds,
@@ -391,7 +407,7 @@ def run(quick: bool, smoke: bool = False, reward_machines: str | None = None) ->
         "ours": rows, "per_map": per_map, "wall_s": wall,
         "steps_per_s": sum(r["env_steps"] for r in per_map) / wall,
         "first_reaching": {str(x): first_reaching(rows, x) for x in LEVELS},
-        "his": his,
+        "his": his, "variants": variants,
     }
     if "summaries" in his:
         result["his_first_reaching"] = {a: {str(x): first_reaching(r, x) for x in LEVELS}
@@ -409,10 +425,14 @@ def markdown(result: dict, png: str | None = None) -> str:
     summaries = his.get("summaries", {})
     marks = [s for s in (100e3, 200e3, 300e3, 400e3, 500e3, 600e3, 700e3, 800e3, 900e3, 940e3,
                          1e6, 1.2e6, 1.5e6, 1.99e6) if s <= ours[-1][0]] if ours else []
-    header = ["env steps", "ours: q_crm"] + [f"his {HIS_AGENTS[a]}" for a in summaries]
-    rows = [[f"{int(s):,}", _at(ours, s)] + [_at(summaries[a], s) for a in summaries]
-            for s in marks]
-    reach = [["ours: q_crm"] + [_fmt_steps(result["first_reaching"][str(x)]) for x in LEVELS]]
+    variants = result.get("variants", {})
+    header = (["env steps", f"{OURS} (lr {result['config']['lr']:g})"] + list(variants)
+              + [f"his {HIS_AGENTS[a]}" for a in summaries])
+    rows = [[f"{int(s):,}", _at(ours, s)] + [_at(v["ours"], s) for v in variants.values()]
+            + [_at(summaries[a], s) for a in summaries] for s in marks]
+    reach = [[OURS] + [_fmt_steps(result["first_reaching"][str(x)]) for x in LEVELS]]
+    reach += [[label] + [_fmt_steps(v["first_reaching"][str(x)]) for x in LEVELS]
+              for label, v in variants.items()]
     for a, fr in result.get("his_first_reaching", {}).items():
         reach.append([f"his {HIS_AGENTS[a]}"] + [_fmt_steps(fr[str(x)]) for x in LEVELS])
     out = [
@@ -479,7 +499,8 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    series = [("ours: q_crm", result["ours"], "C0")]
+    series = [(OURS, result["ours"], "C0")]
+    series += [(label, v["ours"], "C4") for label, v in result.get("variants", {}).items()]
     series += [(f"his {HIS_AGENTS[a]}", r, c) for (a, r), c in
                zip(result["his"].get("summaries", {}).items(), ("C1", "C2", "C3"), strict=False)]
     for label, rows, color in series:

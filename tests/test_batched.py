@@ -90,6 +90,69 @@ def test_each_seed_stops_where_it_would_alone_and_is_frozen_meanwhile():
     assert len({len(r.metrics["env_steps"]) for r in runs}) > 1
 
 
+class PolishRunner(NamedTuple):
+    toy: Runner
+    polish_at: jax.Array  # the update its polishing phase began at; -1 before
+
+    @property
+    def update(self) -> jax.Array:
+        return self.toy.update
+
+
+class PolishingToyTrainer(NamedTuple):
+    """The toy trainer with a polishing phase of 10 updates: from its start, success climbs at
+    ``polish_rate`` up to 1."""
+
+    polish_rate: float
+    polish_updates: int = 10
+
+    def init(self, key: jax.Array) -> PolishRunner:
+        return PolishRunner(ToyTrainer.init(key), jnp.int32(-1))
+
+    def update(self, r: PolishRunner):
+        toy, m = ToyTrainer.update(r.toy)
+        return PolishRunner(toy, r.polish_at), m
+
+    def policy(self, r: PolishRunner) -> jax.Array:
+        return r.toy.level
+
+    def polish(self, r: PolishRunner) -> PolishRunner:
+        toy = r.toy._replace(rate=jnp.float32(self.polish_rate), cap=jnp.float32(1.0))
+        return PolishRunner(toy, r.toy.update)
+
+    def polish_from(self, r: PolishRunner) -> int | None:
+        return None if int(r.polish_at) < 0 else int(r.polish_at)
+
+
+@pytest.mark.parametrize("rate, ends", [(0.0, "plateau"), (0.02, "plateau"), (0.2, "target")])
+def test_a_plateau_starts_the_polish_which_runs_to_its_end_or_the_target(rate, ends):
+    """Where the plateau rule stops the toy at update u, a trainer with a polish starts it
+    there instead: the run ends at u + 10 (the plateau rule does not stop a polish, even one
+    without any gain) or earlier at the target; a batch stops each seed as it would alone."""
+    ks, trainer = keys(8), PolishingToyTrainer(rate)
+    runs = batched.train_seeds(trainer, 60, ks, chunk_updates=4, budget=BUDGET)
+    polished = 0
+    for k, run in zip(ks, runs, strict=True):
+        _, plain, plain_reason = alone(k)
+        level, metrics, reason = train_chunked(trainer, 60, k, chunk_updates=4, budget=BUDGET)
+        assert run.reason == reason and float(run.runner.toy.level) == float(level)
+        np.testing.assert_array_equal(run.metrics["goal_success"], metrics["goal_success"])
+        if plain_reason != "plateau":  # no plateau, no polish: the same run as the plain toy
+            assert reason == plain_reason and int(run.runner.polish_at) == -1
+            np.testing.assert_array_equal(metrics["goal_success"], plain["goal_success"])
+            continue
+        polished += 1
+        u = len(plain["env_steps"])
+        assert int(run.runner.polish_at) == u and reason == ends
+        n = len(metrics["env_steps"])
+        assert n == u + 10 if ends == "plateau" else u < n < u + 10
+        np.testing.assert_array_equal(metrics["goal_success"][:u], plain["goal_success"])
+        np.testing.assert_allclose(np.diff(metrics["goal_success"][u - 1:]),
+                                   np.minimum(rate, 1.0 - metrics["goal_success"][u - 1:-1]),
+                                   atol=1e-6)
+    assert polished >= 2
+
+
 def test_a_killed_batch_resumes_to_the_same_result(tmp_path):
     ks, ckpt = keys(4), tmp_path / "batch.msgpack"
     whole = batched.train_seeds(ToyTrainer(), 60, ks, chunk_updates=4, budget=BUDGET)

@@ -213,6 +213,43 @@ def test_polish_phase_sharpens_the_policy():
     assert float(polished[-1]) < float(kept[-1]) - 0.2, (kept[-1], polished[-1])
 
 
+def test_a_polish_started_early_runs_the_phase_from_there():
+    """``trainer.polish`` (what a plateau stop does) moves a run to its polishing phase at the
+    next update: ``polish_from`` names that update, Adam restarts, the phase's zero
+    regularisation sharpens the policy from there, and the update count (the env steps) goes
+    on; the phase's own start, untouched, is where the config schedules it."""
+    env = toy_env()
+    strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3, anneal_lr=False,
+                         polish=Polish(share=0.5, lr=TOY.lr, reg_scale=0.0))
+    tr = make_train(strong, env)
+    assert tr.polish_updates == strong.polish_updates == 15
+    assert make_train(TOY, env).polish is None
+    update = jax.jit(tr.update)
+    runner = jax.jit(tr.init)(KEY0)
+    for _ in range(3):
+        runner, _ = update(runner)
+    assert tr.polish_from(runner) is None
+    early = tr.polish(runner)
+    assert tr.polish_from(early) == 3
+    kept, polished = runner, early
+    kept_ent, pol_ent = [], []
+    for i in range(strong.polish_updates):
+        kept, mk = update(kept)
+        polished, mp = update(polished)
+        assert int(mp["env_steps"]) == int(mk["env_steps"]) == strong.batch_size * (4 + i)
+        kept_ent.append(float(mk["entropy"]))
+        pol_ent.append(float(mp["entropy"]))
+        if i == 0:  # Adam restarted at the phase's first update
+            adam = [n for n in jax.tree.leaves(
+                polished.train_state.opt_state, is_leaf=lambda n: hasattr(n, "mu"))
+                if hasattr(n, "mu")][0]
+            assert int(adam.count) == strong.update_epochs * strong.num_minibatches
+    assert tr.polish_from(polished) == 3 and int(polished.update) == 3 + 15
+    assert pol_ent[-1] < kept_ent[-1] - 0.2, (kept_ent[-1], pol_ent[-1])
+    # the run left alone entered its phase where the config schedules it
+    assert int(kept.update) == 18 and tr.polish_from(kept) == 30 - 15
+
+
 def test_simhash_buckets():
     """SimHash buckets lie in ``[0, 2**bits)``, are the same for the same observation (a fixed
     key, with and without jit) and tell one-hot observations apart."""

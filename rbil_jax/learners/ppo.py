@@ -24,6 +24,7 @@ uninterrupted one (the key, optimiser count, env states and counts are all in
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -53,7 +54,9 @@ class Polish:
     ``lr`` (annealed to 0 over the phase under ``PPOConfig.anneal_lr``), scale ``ent_coef``,
     ``uniform_coef`` and the novelty bonus by ``reg_scale``, and restart Adam's moments from
     zero, as a fine-tune of the saved policy would. The main phase explores with the
-    regularisation a task needs; the polish makes the policy it found precise.
+    regularisation a task needs; the polish makes the policy it found precise. Where a
+    self-sizing budget's plateau rule would stop the main phase early, the pipeline starts the
+    polish there instead (the trainer's ``polish``) and ends the run when it is done.
 
     Raises:
       ValueError: ``share`` outside ``(0, 1)``, a non-positive ``lr``, a negative
@@ -220,6 +223,11 @@ class Trainer(NamedTuple):
       policy: ``policy(runner) -> params``, the policy's parameters in a runner state.
       actor: ``actor(params, greedy) -> act(key, obs [N, D]) -> int32[N]``, the policy as an
         actor (sampled, or argmax with ``greedy``).
+      polish: ``polish(runner) -> runner`` starting the polishing phase at the runner's next
+        update (jittable, vmappable); None for a learner or config without one.
+      polish_from: ``polish_from(runner) -> int | None`` (host): the update at which the
+        runner's polishing phase began (or begins next), None before it.
+      polish_updates: the polishing phase's length in updates (0 without one).
     """
 
     init: Callable[[jax.Array], RunnerState]
@@ -228,6 +236,9 @@ class Trainer(NamedTuple):
     network: ActorCritic
     policy: Callable[[RunnerState], Any]
     actor: Callable[[Any, bool], Callable[[jax.Array, jax.Array], jax.Array]]
+    polish: Callable[[RunnerState], RunnerState] | None = None
+    polish_from: Callable[[RunnerState], int | None] | None = None
+    polish_updates: int = 0
 
 
 METRIC_NAMES = (
@@ -385,6 +396,38 @@ def lr_schedule(config: PPOConfig) -> Any:
     )
 
 
+def polish_step(config: PPOConfig) -> int:
+    """The gradient step at which the polishing phase starts (the schedules' ``start``)."""
+    return (config.num_updates - config.polish_updates) * _grads_per_update(config)
+
+
+def start_polish(config: PPOConfig, runner: RunnerState) -> RunnerState:
+    """``runner`` moved to the polishing phase's start: its gradient step and the learning
+    rate schedule's count set to :func:`polish_step` (so the next update restarts Adam and
+    runs the phase's learning rate and regularisation); the update count, and so the env
+    steps, are kept."""
+    ts = runner.train_state
+    start = polish_step(config)
+
+    def one(node):
+        if isinstance(node, optax.ScaleByScheduleState):
+            return node._replace(count=jnp.full_like(node.count, start))
+        return node
+
+    opt = jax.tree.map(one, ts.opt_state,
+                       is_leaf=lambda n: isinstance(n, optax.ScaleByScheduleState))
+    return runner.replace(train_state=ts.replace(step=jnp.full_like(ts.step, start),
+                                                 opt_state=opt))
+
+
+def polish_from(config: PPOConfig, runner: RunnerState) -> int | None:
+    """The update at which ``runner``'s polishing phase began (host ints), None before it."""
+    start, step = polish_step(config), int(np.asarray(runner.train_state.step))
+    if step < start:
+        return None
+    return int(np.asarray(runner.update)) - (step - start) // _grads_per_update(config)
+
+
 def restart_adam(opt_state: Any, restart: jax.Array) -> Any:
     """``opt_state`` with every ``optax.ScaleByAdamState`` zeroed (count, moments) where
     ``restart`` (``bool[]``) is true; other states (the schedule's count) are kept."""
@@ -522,13 +565,13 @@ def update_step(setup: _Setup) -> Callable[[RunnerState], tuple[RunnerState, dic
     """``update(runner) -> (runner, metrics)``: rollout, GAE, ``update_epochs`` epochs."""
     config, network = setup.config, setup.network
     rollout, epoch = rollout_step(setup), epoch_step(setup)
-    polish_update = config.num_updates - config.polish_updates
+    start = polish_step(config) if config.polish_updates else 0
 
     def update(runner: RunnerState):
         if config.polish_updates:  # the polishing phase starts with fresh Adam moments
             ts0 = runner.train_state
             runner = runner.replace(train_state=ts0.replace(
-                opt_state=restart_adam(ts0.opt_state, runner.update == polish_update)))
+                opt_state=restart_adam(ts0.opt_state, ts0.step == start)))
         key, gumbel, step_keys, k_upd = _update_keys(setup, runner.key)
         runner, traj = jax.lax.scan(rollout, runner, (gumbel, step_keys))
         _, last_value = network.apply(runner.train_state.params, runner.obs)
@@ -684,9 +727,13 @@ def make_train(
                                        length=config.num_updates)
         return TrainResult(runner_state=runner, metrics=metrics)
 
+    polishing = bool(config.polish_updates)
     return Trainer(init=init, update=update, train=train, network=setup.network,
                    policy=lambda runner: runner.train_state.params,
-                   actor=lambda p, greedy=False: actor(setup.network, p, greedy))
+                   actor=lambda p, greedy=False: actor(setup.network, p, greedy),
+                   polish=functools.partial(start_polish, config) if polishing else None,
+                   polish_from=functools.partial(polish_from, config) if polishing else None,
+                   polish_updates=config.polish_updates)
 
 
 def make_train_seeds(

@@ -13,15 +13,19 @@ the longer tasks of their families (Sapientino's sequences of 4 to 7 colours: wi
 shared head the expert learns never to beep). The Minecraft learner needs a novelty bonus
 to find its longer plans (without it, it stops after the first few items); breakout-ball
 needs one too, and precise aiming (a small entropy bonus and uniform term, a polishing
-phase).
+phase). The Sapientino robot's polishing phase starts where its training success plateaus
+(the budget's rule), as on the seven-colour sequence, where the regularised policy swung
+between 0.4 and 0.9 while its greedy policy always succeeded.
 
 The value-based learners' presets (:data:`LEARNER_PRESETS`, by learner, then env): Sarsa(lambda)
 takes the original code's ``*_config.yaml`` per variant (``nb_steps`` as ``total_timesteps``,
 ``alpha``, ``lambda_``, ``gamma``, epsilon from 1.0 for experts and 0.8 for learners down to
 ``min_eps`` over ``nb_exploration_steps`` visits, its test policy's epsilon); Q-learning with
 counterfactual updates keeps those budgets with Toro Icarte's exploration (constant 0.1,
-random ties) where it is enough; ``"craft"`` is his craft setting (``gamma`` 0.9, ``lr`` 0.5,
-``q_init`` 2, 2M steps). :func:`learner_preset` looks a learner's preset up.
+random ties) where it is enough; ``"craft"`` is his craft setting (``gamma`` 0.9, epsilon
+0.1, ``q_init`` 2, 2M steps) with ``lr`` 1 instead of his 0.5: the craft world is
+deterministic, and on map M0, which ``benchmarks/craft_crm.py`` leaves out, it halved the
+steps to his CRM's final level. :func:`learner_preset` looks a learner's preset up.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ PRESETS: dict[str, PPOConfig] = {
     "sapientino-omni": _grid(total_timesteps=4_000_000, ent_coef=0.05, network=_HEADS,
                              uniform_coef=0.03),
     "sapientino-diff": _grid(total_timesteps=8_000_000, ent_coef=0.05, network=_HEADS,
-                             uniform_coef=0.03),
+                             uniform_coef=0.03, polish=Polish(share=0.1)),
     "minecraft-teleport": _grid(total_timesteps=2_000_000, ent_coef=0.03, network=_HEADS,
                                 uniform_coef=0.03),
     "minecraft-diff": _grid(total_timesteps=10_000_000, ent_coef=0.05, network=_HEADS,
@@ -99,7 +103,7 @@ LEARNER_PRESETS: dict[str, dict[str, Any]] = {
         "breakout-ball": _crm(75_000, eps_start=0.8, eps_end=0.01, eps_steps=10_000,
                               eval_epsilon=0.001),
         "craft": QCRMConfig(num_envs=16, num_steps=64, total_timesteps=2_000_000, gamma=0.9,
-                            lr=0.5, eps_start=0.1, eps_end=0.1, q_init=2.0),
+                            lr=1.0, eps_start=0.1, eps_end=0.1, q_init=2.0),
     },
     "dqn_crm": {"default": DQNCRMConfig()},
 }

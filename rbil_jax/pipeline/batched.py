@@ -32,7 +32,14 @@ import numpy as np
 from rbil_jax.io import atomic_write_bytes, check_leaves
 from rbil_jax.learners.ppo import check_finite
 from rbil_jax.pipeline.rollout import where_rows
-from rbil_jax.pipeline.training import Budget, concat, save_run, stop_reason
+from rbil_jax.pipeline.training import (
+    Budget,
+    concat,
+    next_reason,
+    run_end,
+    save_run,
+    stop_reason,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +86,28 @@ def _chunk_fn(trainer: Any) -> Callable:
     return jax.jit(chunk, static_argnums=2)
 
 
+def _reasons(trainer: Any, runner: Any, metrics: list[list[dict[str, np.ndarray]]],
+             n_total: int, budget: Budget | None) -> tuple[Any, list[str | None], list[int]]:
+    """``(runner, why, ends)`` of a batch: each seed's :func:`~rbil_jax.pipeline.training
+    .next_reason` (a seed the plateau rule would stop starts its polishing phase instead, the
+    other rows kept) and the update its run ends at the latest."""
+    if getattr(trainer, "polish", None) is None:
+        return runner, [stop_reason(m, _updates(m), n_total, budget) for m in metrics], (
+            [n_total] * len(metrics))
+    why, ends, start = [], [], np.zeros(jax.tree.leaves(runner)[0].shape[0], bool)
+    for s, m in enumerate(metrics):
+        row = jax.tree.map(lambda x, s=s: x[s], runner)
+        new, r = next_reason(trainer, row, m, _updates(m), n_total, budget)
+        start[s] = new is not row
+        why.append(r)
+        ends.append(run_end(trainer, new, n_total))
+    if start.any():
+        mask = jnp.asarray(start)
+        runner = jax.tree.map(lambda a, b: where_rows(mask, a, b),
+                              jax.vmap(trainer.polish)(runner), runner)
+    return runner, why, ends
+
+
 def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Path | None = None,
                 chunk_updates: int = 20, budget: Budget | None = None,
                 progress: Callable[[str], None] | None = None) -> list[SeedRun]:
@@ -105,20 +134,18 @@ def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Pat
         runner, metrics = load_batch(checkpoint, runner, n_seeds)
         runner = jax.device_put(runner, sharding)
     run, say, t0 = _chunk_fn(trainer), progress or (lambda s: None), time.perf_counter()
-    def reasons() -> list[str | None]:
-        return [stop_reason(m, _updates(m), n_total, budget) for m in metrics]
-
-    why = reasons()
+    runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget)
     while any(r is None for r in why):
         active = np.asarray([r is None for r in why] + [False] * (padded - n_seeds))
         done = max(_updates(m) for m, r in zip(metrics, why, strict=True) if r is None)
-        runner, m = run(runner, jax.device_put(active, sharding), min(chunk, n_total - done))
+        end = min(e for e, r in zip(ends, why, strict=True) if r is None)
+        runner, m = run(runner, jax.device_put(active, sharding), min(chunk, end - done))
         m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
         for s in np.flatnonzero(active):
             mine = {k: v[s] for k, v in m.items()}
             check_finite(mine)
             metrics[s].append(mine)
-        why = reasons()
+        runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget)
         if checkpoint is not None:
             save_batch(checkpoint, runner, metrics)
         say(f"{sum(r is None for r in why)} of {n_seeds} seeds training; "

@@ -111,12 +111,9 @@ def train_chunked(
         runner, saved = load_run(checkpoint, runner)
         metrics = [saved]
     done, t0 = int(runner.update), time.perf_counter()
-
-    def reason() -> str | None:
-        return stop_reason(metrics, done, n_total, budget)
-
-    while reason() is None:
-        n = min(chunk, n_total - done)
+    runner, why = next_reason(trainer, runner, metrics, done, n_total, budget)
+    while why is None:
+        n = min(chunk, run_end(trainer, runner, n_total) - done)
         runner, m = run(runner, n)
         m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
         check_finite(m)
@@ -130,19 +127,49 @@ def train_chunked(
             monitor.advance(steps, success=float(m["goal_success"][-1]),
                             ret=float(m["episode_return"][-1]),
                             steps_per_s=float(steps / max(time.perf_counter() - t0, 1e-9)))
-    return trainer.policy(runner), concat(metrics), reason()
+        runner, why = next_reason(trainer, runner, metrics, done, n_total, budget)
+    return trainer.policy(runner), concat(metrics), why
 
 
 def stop_reason(chunks: list[dict[str, np.ndarray]], done: int, n_total: int,
-                budget: Budget | None) -> str | None:
+                budget: Budget | None, polish_from: int | None = None,
+                polish_updates: int = 0) -> str | None:
     """Why training stops after ``done`` of ``n_total`` updates whose metrics are ``chunks``
     (``"budget"`` at ``n_total``, else ``budget``'s rule: :meth:`Budget.stop`), or ``None``
-    to go on."""
-    if done >= n_total:
-        return "budget"
+    to go on.
+
+    A run whose polishing phase began at update ``polish_from`` (of ``polish_updates``
+    updates) ends when the phase does (``"plateau"`` if that is before ``n_total``: the
+    phase was started by the plateau rule) or on reaching the target; the plateau rule does
+    not stop a polish."""
+    end = n_total if polish_from is None else min(n_total, polish_from + polish_updates)
+    if done >= end:
+        return "budget" if end >= n_total else "plateau"
     if budget is None or not chunks:
         return None
-    return budget.stop(concat(chunks)["goal_success"], n_total)
+    why = budget.stop(concat(chunks)["goal_success"], n_total)
+    return None if why == "plateau" and polish_from is not None else why
+
+
+def run_end(trainer: Any, runner: Any, n_total: int) -> int:
+    """The update at which a run ends at the latest: ``n_total``, or the end of a polishing
+    phase begun early (:func:`next_reason`)."""
+    start = trainer.polish_from(runner) if getattr(trainer, "polish", None) else None
+    return n_total if start is None else min(n_total, start + trainer.polish_updates)
+
+
+def next_reason(trainer: Any, runner: Any, chunks: list[dict[str, np.ndarray]], done: int,
+                n_total: int, budget: Budget | None) -> tuple[Any, str | None]:
+    """``(runner, why)``: :func:`stop_reason` for one runner (no seed axis), except that where
+    the plateau rule would stop a trainer that has a polishing phase not yet begun
+    (``trainer.polish``), the phase starts now instead (the returned runner) and training
+    goes on."""
+    can = getattr(trainer, "polish", None) is not None
+    start = trainer.polish_from(runner) if can else None
+    why = stop_reason(chunks, done, n_total, budget, start, trainer.polish_updates if can else 0)
+    if why == "plateau" and can and start is None:
+        return trainer.polish(runner), None
+    return runner, why
 
 
 def concat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
