@@ -128,6 +128,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["n_episodes"] = args.episodes
     if args.chunk_updates is not None:
         options["chunk_updates"] = args.chunk_updates
+    if args.refine_rounds is not None:
+        options["refine_rounds"] = args.refine_rounds
     try:
         cfg = ImitationConfig(game=args.game, **options)
         traces = TraceSet.load(args.traces) if args.traces else None
@@ -335,6 +337,12 @@ def _add_run(sub: Any) -> None:
     r.add_argument("--chunk-updates", dest="chunk_updates", type=int,
                    help="PPO updates between training checkpoints (default "
                    f"{defaults.chunk_updates}); a killed run resumes from the last one")
+    r.add_argument("--refine-rounds", dest="refine_rounds", type=int,
+                   help="the most rounds in which a probe agent trained on the learned bolt "
+                   "plays, its episodes are labelled by the task and, where the learned DFA "
+                   "accepts what the task rejects, added to the traces and the DFA relearned, "
+                   f"before the learner trains (default {defaults.refine_rounds}, 0 with "
+                   "--quick; 0: never)")
     r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
                    help="flip each collected trace's label with this probability (learn with "
                    "--algorithm maxsat or edsm_noisy)")

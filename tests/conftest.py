@@ -16,6 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ is not installed
 from benchmarks.common import SMOKE_XLA_FLAGS  # noqa: E402 - stdlib only, no jax
 
@@ -34,3 +36,18 @@ else:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+
+
+@pytest.fixture
+def crashing_learner(monkeypatch):
+    """``stages.train_learner`` replaced by a simulated crash; returns the real one (for the
+    resume that follows)."""
+    from rbil_jax.pipeline import stages
+
+    real = stages.train_learner
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("simulated crash in the learner stage")
+
+    monkeypatch.setattr(stages, "train_learner", crash)
+    return real

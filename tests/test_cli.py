@@ -23,6 +23,7 @@ def run_cli(args, capsys):
         (["run", "sapientino", "--formula", "<tt*; red", "--logic", "ldlf"], "LDLf syntax"),
         (["run", "sapientino", "--import", "no_such_module_xyz"], "--import no_such_module"),
         (["run", "breakout", "--learner", "continuous"], "exists for sapientino only"),
+        (["run", "sapientino", "--refine-rounds", "99"], r"refine_rounds must be in [0, 50]"),
         (["run", "sapientino", "--traces", "missing.json"], "cannot read"),
         (["learn", "missing.json"], "cannot read"),
         (["show", "missing.json"], "cannot read"),

@@ -73,15 +73,11 @@ def test_same_seed_same_report(quick_run, tmp_path):
     assert strip_timings(again.data) == strip_timings(report.data)
 
 
-def test_resume_after_a_crash_gives_the_same_report(quick_run, tmp_path, monkeypatch):
+def test_resume_after_a_crash_gives_the_same_report(quick_run, tmp_path, monkeypatch,
+                                                     crashing_learner):
     _, report = quick_run
     out = tmp_path / "c"
-    real = stages.train_learner
-
-    def crash(*args, **kwargs):
-        raise RuntimeError("simulated crash in the learner stage")
-
-    monkeypatch.setattr(stages, "train_learner", crash)
+    real = crashing_learner
     with pytest.raises(RuntimeError, match="simulated crash"):
         imitate("sapientino", {"quick": True, "seed": 3}, out_dir=out, artifacts=False)
     assert (out / "traces.json").exists() and (out / "learned_dfa.json").exists()

@@ -201,6 +201,48 @@ class TraceSet:
             used.update(w)
         return sorted(used)
 
+    def reordered(self, fluents: Sequence[str]) -> TraceSet:
+        """The same traces over the same fluents in the order ``fluents`` (each symbol's
+        bits permuted).
+
+        Raises:
+          ValueError: ``fluents`` are not this set's fluents.
+        """
+        fluents = tuple(fluents)
+        if sorted(fluents) != sorted(self.fluents):
+            raise ValueError(f"cannot reorder traces over {list(self.fluents)} to "
+                             f"{list(fluents)}: not the same fluents")
+        if fluents == self.fluents:
+            return self
+        pos = [fluents.index(f) for f in self.fluents]
+        remap = [sum(1 << pos[i] for i in range(len(pos)) if (s >> i) & 1)
+                 for s in range(self.n_symbols)]
+
+        def enc(words: tuple[Word, ...]) -> list[Word]:
+            return [tuple(remap[s] for s in w) for w in words]
+
+        return TraceSet(fluents, enc(self.positive), enc(self.negative), self.drop_empty,
+                        self.conflicts)
+
+    def merged(self, other: TraceSet) -> TraceSet:
+        """This set's traces, then ``other``'s (in this set's fluent order), in one set that
+        keeps conflicting labels if either set does.
+
+        Raises:
+          ValueError: ``other`` is not a TraceSet over the same fluents with the same
+            ``drop_empty``, or (both refusing conflicts) a trace gets both labels.
+        """
+        if not isinstance(other, TraceSet):
+            raise ValueError(f"can only merge a TraceSet, got {type(other).__name__}")
+        if other.drop_empty != self.drop_empty:
+            raise ValueError(f"cannot merge traces with drop_empty={self.drop_empty} and "
+                             f"drop_empty={other.drop_empty}")
+        other = other.reordered(self.fluents)
+        keep = "keep" in (self.conflicts, other.conflicts)
+        return TraceSet(self.fluents, self.positive + other.positive,
+                        self.negative + other.negative, self.drop_empty,
+                        "keep" if keep else "refuse")
+
     def __len__(self) -> int:
         return len(self.positive) + len(self.negative)
 

@@ -36,9 +36,14 @@ def check_algo(algo: str, what: str = "learner") -> None:
         raise ValueError(f"unknown {what} {algo!r}; valid: {list(ALGOS)}")
 
 
+def has_tabular(env: Any) -> bool:
+    """Whether ``env`` has the tabular protocol (``tabular_index``, ``tabular_size``)."""
+    return hasattr(env, "tabular_index") and hasattr(env, "tabular_size")
+
+
 def check_env(algo: str, env: Any, env_name: str) -> None:
     """Raise ``ValueError`` when ``algo`` is tabular and ``env`` lacks the tabular protocol."""
-    if algo in TABULAR and not (hasattr(env, "tabular_index") and hasattr(env, "tabular_size")):
+    if algo in TABULAR and not has_tabular(env):
         raise ValueError(f"learner {algo!r} is tabular and needs the env's tabular_index / "
                          f"tabular_size, which {env_name!r} has not; use one of "
                          f"{[a for a in ALGOS if a not in TABULAR]}")

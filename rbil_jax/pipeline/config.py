@@ -17,7 +17,7 @@ from rbil_jax.bolt import SHAPING_MODES
 from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
 from rbil_jax.learners.presets import learner_preset, preset, with_overrides
-from rbil_jax.learners.registry import TABULAR, check_algo, check_env
+from rbil_jax.learners.registry import TABULAR, check_algo, check_env, has_tabular
 from rbil_jax.pipeline.games import get_game
 
 #: the defaults of the :class:`ImitationConfig` fields a game may choose (``Game.defaults``):
@@ -34,6 +34,10 @@ QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64)
 QUICK_PPO = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32, num_minibatches=4)
 #: the most episodes (``n_episodes``, ``eval_episodes``, ``heldout_episodes``) a run may ask for
 MAX_EPISODES = 1_000_000
+#: refinement rounds of a run that leaves ``ImitationConfig.refine_rounds`` ``None``, and the
+#: most a run may ask for
+REFINE_ROUNDS = 10
+MAX_REFINE_ROUNDS = 50
 _QUICK_TABLE = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32)
 #: the quick budgets of every learner (:data:`rbil_jax.learners.registry.ALGOS`)
 QUICK_BY_ALGO = {"ppo": QUICK_PPO, "sarsa_lambda": _QUICK_TABLE, "q_crm": _QUICK_TABLE,
@@ -74,7 +78,19 @@ class ImitationConfig:
         expert's bolt ignores a failing step, so after a wrong step the expert goes on with
         the task and the negatives include "a wrong step, then the whole task" (the labels are
         still the true DFA's); ``"accept_or_fail"`` also at the first failure.
-      eval_episodes: learner episodes judged by the true DFA.
+      refine_rounds: the most refinement rounds before the learner trains. A round trains a
+        probe agent (``refine_algo``) on the learner's env behind the learned bolt, labels
+        its play with the task as the expert's episodes are labelled, and where the learned
+        DFA accepts a ``refine_share`` of those episodes that the labels reject (a shortcut
+        the expert's traces did not rule out) adds them to the traces and relearns the DFA
+        (0: never; ``None``: :data:`REFINE_ROUNDS`, or 0 with ``quick``, where a probe agent
+        on a tiny budget finds nothing).
+      refine_share: the share of probe episodes accepted by the learned DFA and rejected by
+        the labels at which a round refines, in ``(0, 1]``.
+      refine_algo: the probe agent's learner (:data:`rbil_jax.learners.registry.ALGOS`;
+        ``None``: ``"q_crm"`` where the learner's env has the tabular protocol, else
+        ``learner_algo``), at its preset for the learner's env.
+      eval_episodes: learner episodes judged by the true DFA (and the probe's episodes).
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_algo, learner_algo: each agent's learner (:data:`rbil_jax.learners.registry
         .ALGOS`): ``"ppo"``, ``"sarsa_lambda"``, ``"q_crm"`` or ``"dqn_crm"``; the tabular
@@ -127,6 +143,9 @@ class ImitationConfig:
     fail_reward: float = 0.0
     terminate_on: str = "accept"
     trace_stop: str | None = None
+    refine_rounds: int | None = None
+    refine_share: float = 0.05
+    refine_algo: str | None = None
     eval_episodes: int = 1000
     heldout_episodes: int = 1000
     expert_algo: str = "ppo"
@@ -164,6 +183,8 @@ class ImitationConfig:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; valid: {list(valid)}")
         if self.learner == "continuous" and self.game != "sapientino":
             raise ValueError(f"learner 'continuous' exists for sapientino only, not {self.game!r}")
+        if self.refine_rounds is None:
+            object.__setattr__(self, "refine_rounds", 0 if self.quick else REFINE_ROUNDS)
         self._check_algos(game)
         for role in ("expert", "learner"):  # a bad override fails now, not at its stage
             if role == "expert" or self.learner == "grid":
@@ -177,6 +198,11 @@ class ImitationConfig:
             raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
                              f"noise-tolerant algorithm ({', '.join(NOISY)}), not "
                              f"{self.algorithm!r}")
+        if not 0 <= int(self.refine_rounds) <= MAX_REFINE_ROUNDS:
+            raise ValueError(f"refine_rounds must be in [0, {MAX_REFINE_ROUNDS}], got "
+                             f"{self.refine_rounds}")
+        if not 0.0 < float(self.refine_share) <= 1.0:
+            raise ValueError(f"refine_share must be in (0, 1], got {self.refine_share}")
         for name in ("epsilon", "random_share", "target_success", "patience", "label_noise",
                      "fluent_noise"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
@@ -193,6 +219,12 @@ class ImitationConfig:
             if algo in TABULAR and not (role == "learner" and self.learner == "continuous"):
                 env, _ = game.make_env(role, self.env_kwargs)
                 check_env(algo, env, game.env_name(role))
+        env, _ = game.make_env("learner", self.env_kwargs)  # the probe agents' env
+        if self.refine_algo is None:  # the learners are checked: resolve, then check
+            object.__setattr__(self, "refine_algo",
+                               "q_crm" if has_tabular(env) else self.learner_algo)
+        check_algo(self.refine_algo, "refine_algo")
+        check_env(self.refine_algo, env, game.env_name("learner"))
 
     @functools.cached_property
     def task_spec(self) -> Task:
@@ -253,6 +285,7 @@ class ImitationConfig:
 _KINDS = {  # a field's annotation -> (check, what it must be)
     "str": (lambda v: isinstance(v, str), "a string"),
     "str | None": (lambda v: v is None or isinstance(v, str), "a string or None"),
+    "int | None": (lambda v: v is None or _KINDS["int"][0](v), "an integer (64-bit) or None"),
     "int": (lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool)
             and -(2 ** 63) <= v < 2 ** 63, "an integer (64-bit)"),
     "float": (lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool)

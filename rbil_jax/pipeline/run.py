@@ -156,7 +156,8 @@ class _Clock:
         self._t0 = time.perf_counter()
 
     def stop(self, name: str) -> None:
-        self.timings[name] = time.perf_counter() - self._t0
+        """Add the time since :meth:`start` to stage ``name`` (a stage may run in rounds)."""
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - self._t0
 
 
 def imitate(
@@ -217,6 +218,8 @@ class _Early:
     collected: stages.Traces | None
     traces: TraceSet | None
     learned: stages.Learned
+    #: the learner, when the last probe round's agent was it (:func:`_refined_dfa`)
+    ready_learner: stages.Trained | None = None
 
 
 def _first_stages(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet | None,
@@ -244,12 +247,13 @@ def _first_stages(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: Trace
 def learn_bolt(game: str | ImitationConfig = "sapientino",
                config: ImitationConfig | dict | None = None, out_dir: str | Path | None = None,
                resume: bool = False, progress: Any = None) -> DFA:
-    """Stages 1-3 of :func:`imitate` alone (the expert, its traces, the DFA learned from them),
-    written into ``out_dir`` as ``imitate`` writes them; ``imitate(..., resume=True)`` on the
-    same folder goes on from there. Arguments as :func:`imitate`'s.
+    """Stages 1-3 of :func:`imitate` alone (the expert, its traces, the DFA learned from them)
+    and the probe rounds after them, written into ``out_dir`` as ``imitate`` writes them;
+    ``imitate(..., resume=True)`` on the same folder goes on from there. Arguments as
+    :func:`imitate`'s.
 
     Returns:
-      the learned DFA.
+      the learned DFA the learner trains on (after the probe rounds).
 
     Raises:
       ValueError: see :func:`imitate`.
@@ -259,7 +263,7 @@ def learn_bolt(game: str | ImitationConfig = "sapientino",
     say = Monitor.of(progress, [JsonlLogger(run.path("metrics.jsonl"))]
                      if run.out is not None else [])
     try:
-        return _first_stages(cfg, run, say, None, None).learned.dfa
+        return _refined_dfa(cfg, run, _first_stages(cfg, run, say, None, None), say)[0].dfa
     finally:
         say.close()
 
@@ -268,7 +272,8 @@ def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet |
              learned_dfa: DFA | None, artifacts: bool) -> Report:
     early = _first_stages(cfg, run, say, traces, learned_dfa)
     keys, clock, true_dfa, data = early.keys, early.clock, early.true_dfa, early.data
-    expert, collected, traces, learned = early.expert, early.collected, early.traces, early.learned
+    expert, collected = early.expert, early.collected
+    learned, traces = _refined_dfa(cfg, run, early, say)
     clock.start()
     data["dfa"] = {"source": data.pop("_dfa_source"),
                    **stages.judge_dfa(cfg, learned, true_dfa, traces, keys[3])}
@@ -278,7 +283,7 @@ def _imitate(cfg: ImitationConfig, run: RunDir, say: Monitor, traces: TraceSet |
                         if isinstance(v, bool | int | float | str) or v is None})
     if any(not isinstance(lg, JsonlLogger) for lg in say.loggers):  # a picture costs ~1 s
         say.image("learned_dfa", dfa_png(learned.dfa))
-    learner = _learner(cfg, run, learned.dfa, true_dfa, keys, data, clock, say)
+    learner = _learner(cfg, run, learned.dfa, early, say)
     clock.timings["total"] = float(sum(clock.timings.values()))
     data["timings_s"] = clock.timings
     data = strict(data)  # as report.json holds it: null where a figure is undefined
@@ -384,28 +389,110 @@ def _max_steps(cfg: ImitationConfig, role: str) -> int | None:
     return stages.role_config(cfg, role).env_steps
 
 
-def _learner(cfg, run: RunDir, dfa: DFA, true_dfa: DFA, keys, data: dict, clock: _Clock,
-             say) -> stages.Trained:
+def _refined_dfa(cfg, run: RunDir, early: _Early, say) -> tuple[stages.Learned, TraceSet | None]:
+    """Up to ``cfg.refine_rounds`` refinement rounds on stage 3's DFA: a probe agent trained
+    behind the learned bolt (:func:`stages.train_probe_agent`), its play labelled by the task
+    (:func:`stages.probe`) and, where the learned DFA accepts too many episodes the labels
+    reject, those traces added (``probe_r<k>.json``) and the DFA relearned
+    (``learned_dfa_r<k>.json``). Returns the last DFA and the traces it was learned from;
+    ``data["refinement"]`` records each round."""
+    learned, traces, data, clock = early.learned, early.traces, early.data, early.clock
+    rounds: list[dict[str, Any]] = []
+    data["refinement"] = {"max_rounds": cfg.refine_rounds, "share": cfg.refine_share,
+                          "algo": cfg.refine_algo, "rounds": rounds}
+    if traces is None or data["_dfa_source"] == "user":
+        return learned, traces
+    if run.resumable("refinement.json"):
+        return _resumed_refinement(run, early, traces, say)
+    key = jax.random.fold_in(early.keys[TRAIN_KEYS["learner"]], 1000)
+    # a probe agent of the learner's own learner is the learner: its key, config and budget,
+    # so that when the DFA stands it need not be trained again
+    as_learner = cfg.refine_algo == cfg.learner_algo and cfg.learner == "grid"
+    bar = stages.role_config(cfg, "learner", None if as_learner else {}, cfg.refine_algo)
+    for r in range(1, cfg.refine_rounds + 1):
+        clock.start()
+        say.stage("probe", f"refinement {r}/{cfg.refine_rounds}: {cfg.refine_algo} probe agent "
+                  f"on {get_game(cfg.game).env_name('learner')} with the learned bolt",
+                  bar.env_steps)
+        agent = (stages.train_learner(cfg, learned.dfa, early.keys[TRAIN_KEYS["learner"]],
+                                      None, say) if as_learner else
+                 stages.train_probe_agent(cfg, learned.dfa, jax.random.fold_in(key, r), say))
+        pr = stages.probe(cfg, agent, learned.dfa, early.true_dfa,
+                          jax.random.fold_in(key, 100 + r), salt=r)
+        rounds.append({"round": r, **pr.entry(), "agent_env_steps": int(agent.env_steps),
+                       "agent_success_learned_dfa": _last_success(agent.metrics),
+                       "dfa_states_before": int(learned.dfa.n_states)})
+        say.note(f"probe {r}: the learned DFA accepts {pr.false_accepts:.3f} of the probe "
+                 f"agent's {pr.episodes} episodes that the task rejects (rejects "
+                 f"{pr.false_rejects:.3f} it accepts)"
+                 + (": relearning the DFA with them" if pr.refine else ""))
+        clock.stop("probe")
+        if not pr.refine:
+            early.ready_learner = agent if as_learner else None
+            break
+        traces = traces.merged(pr.traces)
+        if run.out is not None:
+            pr.traces.save(str(run.path(f"probe_r{r}.json")))
+        clock.start()
+        learned = stages.learn(cfg, traces)
+        clock.stop("dfa")
+        run.write_dfa(f"learned_dfa_r{r}.json", learned.dfa)
+        rounds[-1]["dfa_states_after"] = int(learned.dfa.n_states)
+    run.write_json("refinement.json", {"refinement": data["refinement"], "dfa_info": learned.info,
+                                       "probe_s": clock.timings.get("probe", 0.0)})
+    return learned, traces
+
+
+def _resumed_refinement(run: RunDir, early: _Early, traces: TraceSet, say
+                        ) -> tuple[stages.Learned, TraceSet]:
+    """The probe rounds of a resumed run, read back: ``refinement.json``, the probe traces
+    and the last relearned DFA (stage 3's when no round relearned it)."""
+    saved = read_json(run.path("refinement.json"))
+    early.data["refinement"] = saved["refinement"]
+    early.clock.timings["probe"] = saved["probe_s"]
+    refined = [x["round"] for x in saved["refinement"]["rounds"] if x["refine"]]
+    for r in refined:
+        traces = traces.merged(TraceSet.load(str(run.path(f"probe_r{r}.json"))))
+    say.note(f"probe rounds: resumed from disk ({len(refined)} relearned the DFA)")
+    if not refined:
+        return early.learned, traces
+    dfa = DFA.from_json(str(run.path(f"learned_dfa_r{refined[-1]}.json")))
+    return stages.Learned(dfa, saved["dfa_info"]), traces
+
+
+def _last_success(metrics: dict[str, np.ndarray]) -> float | None:
+    """The last finite per-update goal success of a training run (``None`` if none)."""
+    s = np.asarray(metrics.get("goal_success", []), float)
+    s = s[np.isfinite(s)]
+    return float(s[-1]) if s.size else None
+
+
+def _learner(cfg, run: RunDir, dfa: DFA, early: _Early, say) -> stages.Trained:
     """Stages 4-5: the learner with ``dfa`` as bolt, judged by the true DFA."""
+    clock, keys = early.clock, early.keys
     clock.start()
     where = "sapientino-continuous (brax PPO)" if cfg.learner == "continuous" else (
         f"{get_game(cfg.game).env_name('learner')} ({cfg.learner_algo})")
     say.stage("learner", f"stage 4/5: learner on {where} with the learned bolt",
               _max_steps(cfg, "learner"))
-    learner = stages.train_learner(cfg, dfa, keys[TRAIN_KEYS["learner"]],
-                                   run.checkpoint("learner"), say)
+    if early.ready_learner is not None:
+        learner = early.ready_learner
+        say.note("the last probe round's agent is the learner (same learner, key and DFA)")
+    else:
+        learner = stages.train_learner(cfg, dfa, keys[TRAIN_KEYS["learner"]],
+                                       run.checkpoint("learner"), say)
     clock.stop("learner")
     clock.start()
     say.stage("verdict", f"stage 5/5: {cfg.eval_episodes} learner episodes judged by the "
               "true DFA")
-    ev = stages.verdict(cfg, learner, true_dfa, keys[5], dfa)
+    ev = stages.verdict(cfg, learner, early.true_dfa, keys[5], dfa)
     entry = {**trained_entry(learner, ev), "judged_by": "true DFA",
              "success_rate_learned_dfa": ev["success_rate_learned_dfa"],
              "success_rate_greedy": ev["success_rate_greedy"]}
     if cfg.learner == "continuous":
         entry["greedy_episode"] = stages.greedy_episode(learner, keys[5])
     clock.stop("verdict")
-    data["learner"] = entry
+    early.data["learner"] = entry
     say.figures("learner", _scalars(entry))
     return learner
 

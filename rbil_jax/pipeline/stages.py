@@ -141,13 +141,15 @@ def role_algo(cfg: ImitationConfig, role: str) -> str:
     return cfg.expert_algo if role == "expert" else cfg.learner_algo
 
 
-def role_config(cfg: ImitationConfig, role: str, overrides: dict | None = None) -> Any:
-    """The ``role`` agent's learner config: its env's preset, quick under ``cfg.quick``, with
-    ``overrides`` (default: the config's ``expert_ppo`` / ``learner_ppo``)."""
+def role_config(cfg: ImitationConfig, role: str, overrides: dict | None = None,
+                algo: str | None = None) -> Any:
+    """The ``role`` agent's learner config (``algo``'s, default :func:`role_algo`): its env's
+    preset, quick under ``cfg.quick``, with ``overrides`` (default: the config's
+    ``expert_ppo`` / ``learner_ppo``)."""
     if overrides is None:
         overrides = cfg.expert_ppo if role == "expert" else cfg.learner_ppo
-    return agent_config(role_algo(cfg, role), get_game(cfg.game).env_name(role), overrides,
-                        cfg.quick)
+    return agent_config(algo or role_algo(cfg, role), get_game(cfg.game).env_name(role),
+                        overrides, cfg.quick)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,10 +179,10 @@ class BoltedTrainer:
 
 
 def bolted_trainer(cfg: ImitationConfig, role: str, dfa: DFA,
-                   overrides: dict | None = None) -> BoltedTrainer:
-    """The ``role`` agent's learner (:func:`role_algo`) on the game's ``role`` env
-    (``"expert"`` or ``"learner"``) behind a bolt on ``dfa``: the env's preset for that
-    learner with ``overrides`` (:func:`role_config`).
+                   overrides: dict | None = None, algo: str | None = None) -> BoltedTrainer:
+    """The ``role`` agent's learner (``algo``, default :func:`role_algo`) on the game's
+    ``role`` env (``"expert"`` or ``"learner"``) behind a bolt on ``dfa``: the env's preset
+    for that learner with ``overrides`` (:func:`role_config`).
 
     Raises:
       ValueError: a tabular learner on an env without the tabular protocol, a bad override,
@@ -188,12 +190,12 @@ def bolted_trainer(cfg: ImitationConfig, role: str, dfa: DFA,
     """
     from rbil_jax.learners.registry import check_env, make_train
 
-    algo = role_algo(cfg, role)
+    algo = algo or role_algo(cfg, role)
     game = get_game(cfg.game)
     env, params = game.make_env(role, cfg.env_kwargs)
     env_name = game.env_name(role)
     check_env(algo, env, env_name)
-    acfg = role_config(cfg, role, overrides)
+    acfg = role_config(cfg, role, overrides, algo)
     benv = bolted(env, dfa, cfg, acfg.gamma)
     return BoltedTrainer(algo, env_name, env, params, benv, acfg,
                          make_train(algo, acfg, benv, params))
@@ -201,18 +203,28 @@ def bolted_trainer(cfg: ImitationConfig, role: str, dfa: DFA,
 
 def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
                  overrides: dict | None = None, checkpoint: Path | None = None,
-                 progress: Progress = None) -> Trained:
-    """The ``role`` agent's learner behind a bolt on ``dfa`` (:func:`bolted_trainer`), trained
-    in checkpointed chunks until the config's budget stops it.
+                 progress: Progress = None, algo: str | None = None,
+                 label: str | None = None) -> Trained:
+    """The ``role`` agent's learner (``algo``, default :func:`role_algo`) behind a bolt on
+    ``dfa`` (:func:`bolted_trainer`), trained in checkpointed chunks until the config's budget
+    stops it; its metrics go to ``progress`` as stage ``label`` (default ``role``).
 
     Raises:
       ValueError: see :func:`bolted_trainer`.
     """
-    b = bolted_trainer(cfg, role, dfa, overrides)
+    b = bolted_trainer(cfg, role, dfa, overrides, algo)
     policy, metrics, reason = train_chunked(b.trainer, b.config.num_updates, key, checkpoint,
-                                            cfg.chunk_updates, Monitor.of(progress), role,
-                                            cfg.budget)
+                                            cfg.chunk_updates, Monitor.of(progress),
+                                            label or role, cfg.budget)
     return b.trained(policy, metrics, reason)
+
+
+def train_probe_agent(cfg: ImitationConfig, dfa: DFA, key: jax.Array,
+                      progress: Progress = None) -> Trained:
+    """A refinement round's probe agent: ``cfg.refine_algo`` at its preset for the game's
+    learner env (none of the learner's overrides), behind a bolt on ``dfa``, trained until the
+    config's budget stops it (no checkpoint)."""
+    return train_bolted(cfg, "learner", dfa, key, {}, None, progress, cfg.refine_algo, "probe")
 
 
 def train_expert(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array,
@@ -245,21 +257,23 @@ def collect_traces(cfg: ImitationConfig, expert: Trained, true_dfa: DFA,
 
 
 def _noisy_traces(cfg: ImitationConfig, episodes: ro.Episodes, dfa: DFA,
-                  names: tuple[str, ...]) -> TraceSet:
-    """The labelled traces of ``episodes``, with the config's fluent and label noise."""
+                  names: tuple[str, ...], salt: int = 0) -> TraceSet:
+    """The labelled traces of ``episodes``, with the config's fluent and label noise (drawn
+    from the run's seed and ``salt``: 0 for the expert's episodes)."""
     from rbil_jax.automata.traces import flip_fluents, flip_labels
 
     if not (cfg.fluent_noise or cfg.label_noise):
         return _label(episodes, dfa, names, cfg.prefixes)
+    seed = cfg.seed + 7919 * salt
     observed = None
     if cfg.fluent_noise:
-        observed = flip_fluents(episodes.fluents, cfg.fluent_noise, seed=cfg.seed + 1000,
+        observed = flip_fluents(episodes.fluents, cfg.fluent_noise, seed=seed + 1000,
                                 lengths=episodes.lengths)
     traces = TraceSet.from_episodes(episodes.fluents, dfa, names, prefixes=cfg.prefixes,
                                     drop_empty=True, lengths=episodes.lengths,
                                     observed=observed, conflicts="keep")
     if cfg.label_noise:
-        traces = flip_labels(traces, cfg.label_noise, seed=cfg.seed + 2000)
+        traces = flip_labels(traces, cfg.label_noise, seed=seed + 2000)
     return traces
 
 
@@ -398,18 +412,75 @@ def verdict(cfg: ImitationConfig, trained: Trained, true_dfa: DFA, key: jax.Arra
     ``success_rate_greedy``: as many episodes of argmax (deterministic) actions. Both sets are
     played in one rollout (the sampled first), so one program serves both."""
     n = int(cfg.eval_episodes)
+    eps = play(cfg, trained, key)
+    names = trained.env.fluent_names
+    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
+    ev = ro.evaluated(eps.part(0, n), names, true_dfa, also)
+    greedy = ro.judge(eps.part(n, 2 * n), true_dfa, names)
+    return {**ev, "policy": "sampled", "success_rate_greedy": float(greedy.mean())}
+
+
+def play(cfg: ImitationConfig, trained: Trained, key: jax.Array) -> ro.Episodes:
+    """``2 * cfg.eval_episodes`` episodes of the policy on its bolted env, the first half with
+    sampled actions, the second greedy, in one rollout (one program for the verdict and the
+    probe)."""
+    n = int(cfg.eval_episodes)
     sampled, greedy = trained.actor(False), trained.actor(True)
 
     def act(k: jax.Array, obs: jax.Array) -> jax.Array:
         k_sampled, k_greedy = jax.random.split(k)
         return jnp.concatenate([sampled(k_sampled, obs[:n]), greedy(k_greedy, obs[n:])])
 
-    eps = ro.rollout(trained.env, trained.params, act, key, 2 * n)
+    return ro.rollout(trained.env, trained.params, act, key, 2 * n)
+
+
+@dataclasses.dataclass(frozen=True)
+class Probe:
+    """The learner's play labelled as the expert's episodes are: the learned DFA's
+    counterexamples (:func:`probe`).
+
+    Attributes:
+      traces: the probe episodes' labelled traces (every prefix with ``cfg.prefixes``; the
+        config's label and fluent noise), over the learner env's fluents.
+      episodes: the number of probe episodes.
+      false_accepts: the share of them that the learned DFA accepts and the labeller does not
+        (a shortcut the learner found); false_rejects: the reverse.
+      refine: whether ``false_accepts`` reaches ``cfg.refine_share``.
+    """
+
+    traces: TraceSet
+    episodes: int
+    false_accepts: float
+    false_rejects: float
+    refine: bool
+
+    def entry(self) -> dict[str, Any]:
+        """The report's figures of the probe (no traces)."""
+        return {"episodes": self.episodes, "false_accepts": self.false_accepts,
+                "false_rejects": self.false_rejects, "refine": self.refine,
+                "n_positive": len(self.traces.positive),
+                "n_negative": len(self.traces.negative)}
+
+
+def probe(cfg: ImitationConfig, trained: Trained, learned_dfa: DFA, true_dfa: DFA,
+          key: jax.Array, salt: int = 1) -> Probe:
+    """Play an agent trained on ``learned_dfa`` (:func:`play`, a key of its own), label its
+    episodes with the task as the expert's are labelled (``true_dfa``, the config's noise
+    seeded by ``salt``), and count the episodes on which the learned DFA and the labels
+    disagree: the counterexamples an equivalence query would return, found where an agent
+    rewarded by the learned DFA goes."""
+    from rbil_jax.automata.dfa import accepts_symbols
+
+    eps = play(cfg, trained, key)
     names = trained.env.fluent_names
-    also = {"learned_dfa": learned_dfa} if learned_dfa is not None else None
-    ev = ro.evaluated(eps.part(0, n), names, true_dfa, also)
-    greedy = ro.judge(eps.part(n, 2 * n), true_dfa, names)
-    return {**ev, "policy": "sampled", "success_rate_greedy": float(greedy.mean())}
+    whole = _noisy_traces(dataclasses.replace(cfg, prefixes=False), eps, true_dfa, names, salt)
+    whole = whole.reordered(learned_dfa.fluents)
+    d = learned_dfa.numpy()
+    n = len(whole)
+    fa = int(accepts_symbols(d, list(whole.negative)).sum()) if whole.negative else 0
+    fr = int((~accepts_symbols(d, list(whole.positive))).sum()) if whole.positive else 0
+    traces = _noisy_traces(cfg, eps, true_dfa, names, salt)
+    return Probe(traces, n, fa / n, fr / n, fa / n >= cfg.refine_share)
 
 
 def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
