@@ -617,6 +617,10 @@ GOALS: list[tuple[str, str, str]] = [
       for game, limit in PIPELINE_LIMITS_S.items()],
     *[(f"success_{game}", "pipeline", _success_text(game, *limits))
       for game, limits in SUCCESS_GOALS.items()],
+    ("pipeline_every_task", "pipeline",
+     "every task of the games' families (sapientino rgb, seq4-seq7; the 10 craft tasks; "
+     "breakout 3 and 4 columns) at the default config, one seed: learner success by the true "
+     f"DFA {_at_least({g: v[1] for g, v in SUCCESS_GOALS.items()})}"),
     *[(f"third_party_{game}", "third_party",
        f"`rbil run {game}` learner >= {limit:g} success, true DFA (third-party env)")
       for game, limit in THIRD_PARTY_SUCCESS.items()],
@@ -865,7 +869,30 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
         e, le = g["expert_success"], g["learner_success"]
         out.append(goal(gid, f"expert {e:.3f}, learner {le:.3f} ({g.get('task')})",
                         e >= t_exp and le >= t_learn, value=le))
+    out.append(_goal_every_task(r.get("games", [])))
     return out
+
+
+def _goal_every_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``pipeline_every_task``: each task of each game's ``TASKS`` has a row at its game's
+    learner goal (:data:`SUCCESS_GOALS`); the figure lists the lowest per game and the misses."""
+    from rbil_jax.pipeline.games import get_game
+
+    have = {(g.get("game"), g.get("task")): g for g in rows if isinstance(g, dict)}
+    parts, misses, missing = [], [], []
+    for game, (_, t_learn) in SUCCESS_GOALS.items():
+        tasks = list(get_game(game).tasks)
+        got = [(t, have[(game, t)]["learner_success"]) for t in tasks if (game, t) in have]
+        missing += [f"{game}/{t}" for t in tasks if (game, t) not in have]
+        misses += [f"{game}/{t} {v:.3f}" for t, v in got if v < t_learn]
+        if got:
+            low = min(got, key=lambda x: x[1])
+            parts.append(f"{game} {len(got)}/{len(tasks)} tasks, lowest {low[1]:.3f} ({low[0]})")
+    figure = "; ".join(parts) + (f"; below the goal: {', '.join(misses)}" if misses else "")
+    if missing:
+        return goal("pipeline_every_task", figure + f"; not measured: {', '.join(missing)}",
+                    None)
+    return goal("pipeline_every_task", figure, not misses)
 
 
 def _goals_presets(r: dict[str, Any]) -> list[dict[str, Any]]:
@@ -894,20 +921,23 @@ def _goals_continuous(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _goals_third_party(r: dict[str, Any]) -> list[dict[str, Any]]:
-    """One goal per third-party game: its run's learner success (the mean over its runs'
-    seeds), ``None`` where the game has not run."""
+    """One goal per third-party game: met when its learner reaches the success on every seed
+    it ran (the figure: each seed's learner success), ``None`` where the game has not run."""
     out = []
     for game, limit in THIRD_PARTY_SUCCESS.items():
         runs = [row for row in r.get("runs", []) if row.get("game") == game]
         if not runs:
             out.append(goal(f"third_party_{game}", "not measured yet", None))
             continue
-        vals = [row["learner_success"] for row in runs]
-        mean = sum(vals) / len(vals)
-        seeds = ", ".join(str(row["seed"]) for row in runs)
-        out.append(goal(f"third_party_{game}",
-                        f"{mean:.3f} (seed{'s' if len(runs) > 1 else ''} {seeds}; expert "
-                        f"{runs[0]['expert_success']:.3f})", mean >= limit, value=mean))
+        least = min(row["learner_success"] for row in runs)
+        if len(runs) == 1:
+            fig = (f"{least:.3f} (seed {runs[0]['seed']}; expert "
+                   f"{runs[0]['expert_success']:.3f})")
+        else:
+            fig = (f"{sum(row['learner_success'] >= limit for row in runs)} of {len(runs)} "
+                   "seeds (" + ", ".join(f"seed {row['seed']} {row['learner_success']:.3f}"
+                                         for row in runs) + ")")
+        out.append(goal(f"third_party_{game}", fig, least >= limit, value=least))
     return out
 
 
@@ -918,9 +948,14 @@ def _goals_craft(r: dict[str, Any]) -> list[dict[str, Any]]:
     his = ((r.get("his_first_reaching") or {}).get("crm") or {}).get(str(CRAFT_MEDIAN_TARGET),
                                                                       CRAFT_HIS_CRM_STEPS)
     runs = len(r.get("maps", [])) * int(r.get("seeds", 0))
+    lr = (r.get("config") or {}).get("lr")
     fig = (f"median {CRAFT_MEDIAN_TARGET} at "
-           + ("never" if ours is None else f"{ours:,.0f}") + " steps vs his CRM's "
+           + ("never" if ours is None else f"{ours:,.0f}") + " steps"
+           + ("" if lr is None else f" (lr {lr:g})") + " vs his CRM's "
            + ("never" if his is None else f"{his:,.0f}") + f" ({runs} runs)")
+    for label, v in (r.get("variants") or {}).items():
+        at = (v.get("first_reaching") or {}).get(str(CRAFT_MEDIAN_TARGET))
+        fig += f"; {label}: " + ("never" if at is None else f"{at:,.0f}")
     out = [goal("craft_crm_steps", fig, None if not runs else (
         ours is not None and (his is None or ours < his)), value=ours)]
     timing = (r.get("his") or {}).get("timing")

@@ -202,6 +202,8 @@ def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1) -> dict[
             "learner_success": le["success_rate"],
             "learner_success_learned_dfa": le["evaluation"].get("success_rate_learned_dfa"),
             "learner_env_steps": le["env_steps"],
+            "probe_rounds": len(rep["refinement"]["rounds"]),
+            "probe_rounds_relearned": sum(bool(x["refine"]) for x in rep["refinement"]["rounds"]),
             "wall_s": time.perf_counter() - t0}
 
 
@@ -413,12 +415,13 @@ def markdown(r: dict[str, Any]) -> str:
         lines += ["", "### Learner trained on the noisy-learned DFA (one seed each)", "",
                   md_table(["game", "task", "seed", "noise", "DFA states", "equivalent",
                             "learner success (true DFA)", "by the learned DFA", "env steps",
-                            "wall s"],
+                            "probe rounds that relearned the DFA", "wall s"],
                            [[x["game"], x["task"], x["seed"], f"{100 * x['noise']:.0f}%",
                              x["states"], x["equivalent_until_accept"],
                              _fmt(x["learner_success"], ".3f"),
                              _fmt(x["learner_success_learned_dfa"], ".3f"),
-                             f"{x['learner_env_steps']:,}", f"{x['wall_s']:.0f}"] for x in ls])]
+                             f"{x['learner_env_steps']:,}", _probe_cell(x),
+                             f"{x['wall_s']:.0f}"] for x in ls])]
     cex = [x for x in rows if x["learner"] == "maxsat (MDL)" and x["status"] == "ok"
            and not x["equivalent_until_accept"]]
     if cex:
@@ -427,6 +430,12 @@ def markdown(r: dict[str, Any]) -> str:
         lines += [f"- {x['game']} seed {x['seed']}, {100 * x['noise']:.0f}%: "
                   f"{word(x['counterexample_until_accept'])}" for x in cex]
     return "\n".join(lines)
+
+
+def _probe_cell(x: dict[str, Any]) -> str:
+    if "probe_rounds" not in x:
+        return "— (before probe rounds)"
+    return f"{x['probe_rounds_relearned']} of {x['probe_rounds']}"
 
 
 def _load(path: Path) -> dict[str, Any]:
@@ -439,7 +448,7 @@ def _load(path: Path) -> dict[str, Any]:
 
 def main() -> None:
     p = bench_parser(__doc__, NAME, quick_help="as --smoke, with XLA's full code generation",
-                     smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%")
+                     smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%%")
     p.add_argument("--games", nargs="+", choices=GAMES, default=None)
     p.add_argument("--seeds", nargs="+", type=int, default=None)
     p.add_argument("--cache", type=Path, default=None,

@@ -63,6 +63,22 @@ def _same(a, b) -> bool:
     return equivalent(a, b)[0]
 
 
+def _refinement(ref: dict) -> dict:
+    """The row's refinement figures: probe rounds run, rounds that relearned the DFA, and the
+    probe agents' env steps."""
+    rounds = ref["rounds"]
+    return {"rounds": len(rounds), "refined": sum(bool(x["refine"]) for x in rounds),
+            "probe_env_steps": sum(int(x["agent_env_steps"]) for x in rounds),
+            "algo": ref["algo"]}
+
+
+def _refined_cell(r: dict) -> str:
+    ref = r.get("refinement")
+    if ref is None:
+        return "— (before refinement)"
+    return f"{ref['refined']} of {ref['rounds']} ({ref['probe_env_steps']:,})"
+
+
 def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool) -> dict:
     from rbil_jax.automata.learn import dfa_report, learn_dfa
     from rbil_jax.automata.traces import TraceSet
@@ -88,6 +104,7 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
                         "learner": d["learner"]["stop_reason"]},
         "traces": {k: d["traces"][k] for k in ("n_positive", "n_negative", "n_unique_positive",
                                               "n_unique_negative")},
+        "refinement": _refinement(d["refinement"]),
     }
     if not table:
         return out
@@ -214,17 +231,24 @@ def markdown(result: dict) -> str:
             f"{r['expert_success']:.3f}", f"{r['learner_success']:.3f}",
             f"{r['dfa_states']} ({'=' if r['dfa_equivalent'] else '≠'} true)",
             f"{r['env_steps']['expert']:,} / {r['env_steps']['learner']:,}",
+            _refined_cell(r),
             "-" if limit is None else ("met" if r["wall_s"] <= limit else "not met")
             + f" (<= {limit:.0f} s)",
         ])
     lines.append(md_table(
         ["game / task", "wall s", "stages (s)", "expert success", "learner success (true DFA)",
-         "learned DFA states", "env steps expert / learner", "time goal"], rows))
+         "learned DFA states", "env steps expert / learner",
+         "DFA relearned in probe rounds (probe env steps)", "time goal"], rows))
     lines.append("")
     lines.append("Success rates are judged by the true DFA on 1000 episodes (quick/smoke: fewer); "
                  "the success goals (expert / learner) are "
                  + ", ".join(f"{g} >= {e:g} / {le:g}" for g, (e, le) in SUCCESS_GOALS.items())
-                 + ".")
+                 + ". Before the learner trains, each probe round trains a probe agent "
+                 "(q_crm where the learner's env has the tabular protocol) behind the learned "
+                 "bolt, labels its play by the task as the expert's episodes are labelled, and "
+                 "relearns the DFA with those traces where it accepts a shortcut "
+                 "(`ImitationConfig.refine_rounds`, default 10); a row measured before that "
+                 "existed says so.")
     commands = sorted({r.get("command", "") for r in result["games"]} - {""})
     if len(commands) > 1:
         lines += ["", "Entries measured by (one run each, merged with `--merge`):"]

@@ -1,6 +1,7 @@
 """Third-party JAX envs as games: navix DoorKey (``doorkey``) and gymnax's MinAtar Breakout
 (``minatar-breakout``), each run end to end at its default config (what ``rbil run GAME``
-does), one seed; and the navix wrapper's env steps/s against navix's own step.
+does), on the seeds asked (``--seeds``, default 0); and the navix wrapper's env steps/s
+against navix's own step.
 
 Per game: expert and learner success by the true DFA (sampled actions, and greedy), the
 learner's success by its learned DFA, the learned DFA's states and equivalence with the true
@@ -121,17 +122,19 @@ def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
 
 
 def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
-        stored: dict | None = None) -> dict[str, Any]:
+        stored: dict | None = None, seeds: tuple[int, ...] = (0,)) -> dict[str, Any]:
     """The games' rows (``games``, default all; none with ``smoke``: their quick runs are the
-    slow tests'; with ``quick`` minatar-breakout at its quick budgets) and the throughput
-    (``None`` without navix, the envs extra)."""
+    slow tests'; with ``quick`` minatar-breakout at its quick budgets), one per seed of
+    ``seeds``, over the ``stored`` rows of other games and seeds, and the throughput (``None``
+    without navix, the envs extra)."""
     import importlib.util
 
     default = [] if smoke else ["minatar-breakout"] if quick else list(GAMES)
     chosen = default if games is None else games
-    rows = [run_game(g, smoke or quick) for g in chosen]
-    kept = [r for r in (stored or {}).get("runs", []) if r["game"] not in chosen]
-    rows = sorted(kept + rows, key=lambda r: list(GAMES).index(r["game"]))
+    rows = [run_game(g, smoke or quick, s) for g in chosen for s in seeds]
+    kept = [r for r in (stored or {}).get("runs", [])
+            if not (r["game"] in chosen and r["seed"] in seeds)]
+    rows = sorted(kept + rows, key=lambda r: (list(GAMES).index(r["game"]), r["seed"]))
     if stored is not None and "doorkey" not in chosen:
         tp = stored["throughput"]
     else:
@@ -145,7 +148,8 @@ def _f(x: Any) -> str:
 
 def markdown(result: dict[str, Any]) -> str:
     lines = ["## Third-party JAX envs as games (navix DoorKey, gymnax MinAtar Breakout)", "",
-             "Each game at its default config (`rbil run GAME`), one seed (the task's column); "
+             "Each game at its default config (`rbil run GAME --seed k`, the seed in the task's "
+             "column); "
              "success judged by the true DFA over 1000 episodes (sampled actions; greedy in "
              "brackets).", ""]
     rows = []
@@ -191,11 +195,14 @@ def markdown(result: dict[str, Any]) -> str:
 def main() -> None:
     p = bench_parser(__doc__, NAME)
     p.add_argument("--games", nargs="+", choices=list(GAMES), default=None)
+    p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
     p.add_argument("--merge", action="store_true",
-                   help="keep the stored rows of the games not rerun")
+                   help="keep the stored rows of the games and seeds not rerun")
     a = p.parse_args()
+    if any(s < 0 for s in a.seeds):
+        p.error("--seeds must be non-negative")
     stored = stored_result(NAME, a.smoke, row_keys=("runs",)) if a.merge else None
-    result = run(a.quick, a.smoke, a.games, stored)
+    result = run(a.quick, a.smoke, a.games, stored, tuple(a.seeds))
     write_result(NAME, result, markdown(result), smoke=a.smoke)
     print(markdown(result))
 

@@ -17,6 +17,7 @@ import os
 import re
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -709,6 +710,37 @@ def test_third_party_markdown_renders_the_stored_runs():
     assert "not measured" in third_party.markdown({**data, "throughput": None})
 
 
+def test_third_party_seeds_merge_and_the_goal_asks_every_seed(monkeypatch):
+    """``--seeds`` reruns only those seeds of the chosen game, keeping the stored rows of
+    other seeds and games, sorted by game then seed; the goal is met only when every seed's
+    learner reaches the success."""
+    from benchmarks import third_party
+
+    def fake(game, smoke, seed=0):
+        return {"game": game, "seed": seed, "learner_success": 0.99 if seed else 0.5,
+                "expert_success": 1.0, "new": True}
+
+    monkeypatch.setattr(third_party, "run_game", fake)
+    monkeypatch.setattr(third_party, "throughput", lambda smoke, rounds: None)
+    stored = {"runs": [{"game": "doorkey", "seed": 0, "learner_success": 0.996,
+                        "expert_success": 0.98},
+                       {"game": "doorkey", "seed": 1, "learner_success": 0.1,
+                        "expert_success": 0.98},
+                       {"game": "minatar-breakout", "seed": 0, "learner_success": 0.0,
+                        "expert_success": 0.99}], "throughput": {"kept": True}}
+    got = third_party.run(False, False, ["doorkey"], stored, seeds=(1, 2))["runs"]
+    assert [(r["game"], r["seed"], r.get("new", False)) for r in got] == [
+        ("doorkey", 0, False), ("doorkey", 1, True), ("doorkey", 2, True),
+        ("minatar-breakout", 0, False)]
+    by = {g["id"]: g for g in common._goals_third_party({"runs": got})}
+    assert by["third_party_doorkey"]["met"] is True
+    assert by["third_party_doorkey"]["figure"].startswith("3 of 3 seeds (seed 0 0.996")
+    low = [dict(got[0], learner_success=0.5)] + got[1:]
+    assert {g["id"]: g for g in common._goals_third_party({"runs": low})}[
+        "third_party_doorkey"]["met"] is False
+    assert by["third_party_minatar-breakout"]["met"] is False
+
+
 def _noisy_row(game, seed, noise, learner, eq, stability=None):
     conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9}
     return {"game": game, "seed": seed, "noise": noise, "learner": learner, "status": "ok",
@@ -812,3 +844,73 @@ def test_default_seeds_goal_needs_every_seed_at_the_goal():
     assert common.goals_for("default_seeds", few)[0]["met"] is None
     quick = {**full, "mode": "quick"}
     assert all(g["met"] is None for g in common.goals_for("default_seeds", quick))
+
+
+def test_craft_goal_and_table_show_the_like_for_like_run():
+    """The craft result's goal judges the preset's run; the full run's row at his learning
+    rate is named in the goal's figure, the table and the first-reaching rows."""
+    from benchmarks import craft_crm
+
+    rows = [[s, 0.5, min(1.0, s / 6e5), 1.0] for s in range(10_000, 1_000_001, 10_000)]
+    slow = [[s, 0.4, s / 1.2e6, 1.0] for s in range(10_000, 1_000_001, 10_000)]
+    label = craft_crm.HIS_LR[0]
+    result = {"maps": ["M1"], "seeds": 2, "env_steps_per_run": 1_000_000, "config": {"lr": 1.0},
+              "ours": rows, "per_map": [{"map": "M1", "env_steps": 2_000_000,
+                                         "optimal_reward_per_step": [0.1] * 10}],
+              "wall_s": 10.0, "steps_per_s": 2e5, "his": {"status": "not measured"},
+              "first_reaching": {str(x): craft_crm.first_reaching(rows, x)
+                                 for x in craft_crm.LEVELS},
+              "variants": {label: {"ours": slow, "first_reaching": {
+                  str(x): craft_crm.first_reaching(slow, x) for x in craft_crm.LEVELS}}}}
+    goal = {g["id"]: g for g in common._goals_craft(result)}["craft_crm_steps"]
+    assert goal["met"] is True and goal["value"] == 600_000  # before his CRM's 940k
+    assert "(lr 1)" in goal["figure"] and f"{label}: never" in goal["figure"]
+    md = craft_crm.markdown(result)
+    assert f"| env steps | ours: q_crm (lr 1) | {label} |" in md
+    assert f"| {label} | 360,000 | not reached | not reached |" in md
+
+
+def test_every_benchmark_prints_its_help():
+    """``python -m benchmarks.NAME --help`` works for every module (argparse formats each
+    option's help with ``%``: a bare ``%`` in one made ``--help`` crash)."""
+    code = textwrap.dedent("""
+        import contextlib, io, runpy, sys
+        from benchmarks.__main__ import available
+        bad = []
+        for name in available():
+            sys.argv = [name, "--help"]
+            out = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(out):
+                    runpy.run_module(f"benchmarks.{name}", run_name="__main__")
+            except SystemExit as e:
+                if e.code != 0 or "usage:" not in out.getvalue():
+                    bad.append(name)
+            except Exception as e:
+                bad.append(f"{name}: {e!r}")
+            else:
+                bad.append(f"{name}: no exit")
+        print(bad)
+        sys.exit(1 if bad else 0)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+
+
+def test_every_task_goal_needs_each_task_of_each_game_at_its_learner_goal():
+    from rbil_jax.pipeline.games import get_game
+
+    rows = [{"game": g, "task": t, "learner_success": 1.0}
+            for g in common.SUCCESS_GOALS for t in get_game(g).tasks]
+    assert common._goal_every_task(rows)["met"] is True
+    low = [dict(r) for r in rows]
+    next(r for r in low if r["game"] == "breakout")["learner_success"] = 0.89  # goal 0.9
+    g = common._goal_every_task(low)
+    assert g["met"] is False and "below the goal: breakout/left_to_right 0.890" in g["figure"]
+    ok = [dict(r) for r in rows]
+    next(r for r in ok if r["game"] == "breakout")["learner_success"] = 0.9
+    next(r for r in ok if r["game"] == "sapientino")["learner_success"] = 0.95
+    assert common._goal_every_task(ok)["met"] is True
+    g = common._goal_every_task([r for r in rows if r["task"] != "get_gem"])
+    assert g["met"] is None and "not measured: minecraft/get_gem" in g["figure"]
