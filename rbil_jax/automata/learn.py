@@ -54,7 +54,7 @@ from rbil_jax.automata.traces import TraceSet, _names, random_walks
 #: the learners of :func:`learn_dfa`
 ALGORITHMS = ("edsm", "edsm_noisy", "lstar", "maxsat", "rpni", "sat")
 #: L*'s membership oracles built from the traces
-ORACLES = ("closed", "hybrid", "open")
+ORACLES = ("closed", "hybrid", "open", "vote")
 #: the passive models behind ``oracle="hybrid"``
 PASSIVE = ("edsm", "rpni", "sat")
 #: the learners that accept conflicting labels and overrule some traces
@@ -64,11 +64,12 @@ _OPTIONS = {
     "rpni": set(),
     "edsm": set(),
     "sat": {"solver", "max_states", "clique"},
-    "lstar": {"max_rounds", "max_states", "solver", "clique"},
+    "lstar": {"max_rounds", "max_states", "solver", "clique", "noise", "alpha"},
     "maxsat": {"noise", "max_states", "time_limit", "solver", "clique", "random_walks", "seed"},
     "edsm_noisy": {"tolerance", "alpha"},
 }
 _LSTAR_OWN = ("max_rounds", "max_states")  # L*'s; the rest go to the hybrid's SAT model
+_VOTE_OPTIONS = ("noise", "alpha")  # the vote oracle's (TraceSet.voted)
 _SAT_OPTIONS = ("solver", "max_states", "clique")
 
 
@@ -155,7 +156,9 @@ def learn_dfa(
       algorithm: ``"rpni" | "edsm" | "sat" | "lstar"`` (exact fits) or ``"maxsat" |
         "edsm_noisy"`` (noise-tolerant; see :func:`_learn_noisy` for their options).
       oracle: for ``"lstar"``: ``"open"`` (the paper's), ``"closed"`` (the original code's),
-        ``"hybrid"`` (trace labels, else a ``passive`` model), or a perfect teacher: a
+        ``"hybrid"`` (trace labels, else a ``passive`` model), ``"vote"`` (noise-tolerant:
+        ``"closed"`` on each distinct trace's voted label, :meth:`TraceSet.voted`; it takes
+        conflicting labels and lists the traces it overrules), or a perfect teacher: a
         :class:`DFA` over the same fluents (membership by the DFA, equivalence on the traces
         and then exact) or a callable on ``tuple[int, ...]`` symbol words (membership only).
       passive: the passive learner behind ``oracle="hybrid"``: ``"rpni" | "edsm" | "sat"``.
@@ -165,16 +168,18 @@ def learn_dfa(
         ``clique`` (bool); ``lstar``: ``max_rounds``, ``max_states``, and with
         ``oracle="hybrid", passive="sat"`` also ``solver`` and ``clique``, which go to the
         passive SAT model together with ``max_states`` (the model then has at most
-        ``max_states`` states, or ``RuntimeError``); ``maxsat``: ``noise`` (``None``: MDL, or
+        ``max_states`` states, or ``RuntimeError``), and with ``oracle="vote"`` the vote's
+        ``noise`` (a flip-probability bound, default 0: the majority) and ``alpha`` (default
+        0.01); ``maxsat``: ``noise`` (``None``: MDL, or
         a bound in ``[0, 1)``), ``max_states``, ``time_limit`` (seconds), ``solver`` (RC2's,
         default ``"g3"``), ``clique``, ``random_walks`` (int: learn from few negatives),
         ``seed``; ``edsm_noisy``: ``tolerance`` (default 0.1), ``alpha`` (default 0.05).
 
     Returns:
       The minimal complete DFA over ``2**k`` symbols (initial state 0), or ``(dfa, info)``.
-      For the noise-tolerant learners, ``info["overruled"]`` lists the traces the DFA
-      overrules (``trace`` as fluent-name lists, the ``label`` it overrules, ``count``) and
-      ``info["n_overruled"]`` counts them.
+      For the noise-tolerant learners (and ``oracle="vote"``), ``info["overruled"]`` lists
+      the traces the DFA overrules (``trace`` as fluent-name lists, the ``label`` it
+      overrules, ``count``) and ``info["n_overruled"]`` counts them.
 
     Raises:
       ValueError: an unknown algorithm, oracle, passive learner, unseen policy or option (or
@@ -182,6 +187,8 @@ def learn_dfa(
         label; conflicting labels for an exact learner.
     """
     teacher = _check_learn_args(traces, algorithm, oracle, passive, unseen, options)
+    if algorithm == "lstar" and oracle == "vote":
+        return _learn_voted(traces, passive, unseen, return_info, options)
     if algorithm in NOISY:
         return _learn_noisy(traces, algorithm, unseen, return_info, options)
     dfa, info = _learn_exact(traces, algorithm, oracle, teacher, passive, unseen, options)
@@ -234,6 +241,28 @@ def _learn_exact(
     return dfa, info
 
 
+def _learn_voted(
+    traces: TraceSet, passive: str, unseen: str, return_info: bool, options: dict[str, Any]
+) -> DFA | tuple[DFA, dict[str, Any]]:
+    """L* with the vote oracle: the closed-world oracle on :meth:`TraceSet.voted`'s labels
+    (``noise``, ``alpha``); ``info["overruled"]`` lists the traces whose labels the vote, and
+    so the DFA, overrules."""
+    t0 = time.perf_counter()
+    voted = traces.voted(options.get("noise", 0.0), options.get("alpha", 0.01))
+    own = {k: options[k] for k in _LSTAR_OWN if k in options}
+    dfa, info = _learn_exact(voted, "lstar", "closed", None, passive, unseen, own)
+    info["oracle"] = "vote"
+    words, counts = traces.words_and_counts()
+    if words:
+        syms, lengths = pad_symbols(words)
+        pred = accepts_padded(dfa, syms, lengths)
+    else:
+        pred = np.zeros(0, bool)
+    _overruled_info(info, traces, words, counts, pred, np.zeros(0, bool))
+    info["time_s"] = time.perf_counter() - t0
+    return (dfa, info) if return_info else dfa
+
+
 def _check_learn_args(
     traces: Any, algorithm: str, oracle: Any, passive: str, unseen: str, options: dict
 ) -> DFA | Callable | None:
@@ -245,35 +274,60 @@ def _check_learn_args(
     """
     if not isinstance(traces, TraceSet):
         raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
-    _check_choice("algorithm", algorithm, ALGORITHMS)
     _check_choice("unseen", unseen, UNSEEN)
+    check_options(algorithm, oracle, passive, options)
+    teacher = oracle if algorithm == "lstar" and not isinstance(oracle, str) else None
+    tolerant = algorithm in NOISY or (algorithm == "lstar" and oracle == "vote")
+    if not tolerant and traces.conflicting():
+        w = traces.conflicting()[0]
+        raise ValueError(
+            f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
+            f"({len(traces.conflicting())} conflicting traces): {algorithm!r} fits the labels "
+            f"exactly; use a noise-tolerant learner: {list(NOISY)} (or lstar, oracle 'vote')"
+        )
+    return teacher
+
+
+def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, Any]) -> None:
+    """Check :func:`learn_dfa`'s ``algorithm``, ``oracle``, ``passive`` and ``**options``
+    (names, and the values of the noise-tolerant learners' and the vote oracle's options)
+    without learning anything.
+
+    Raises:
+      ValueError: as :func:`learn_dfa` says.
+    """
+    from rbil_jax.automata.maxsat import _check_search_args
+    from rbil_jax.automata.noisy import check_merge_args
+    from rbil_jax.automata.traces import check_vote_args
+
+    _check_choice("algorithm", algorithm, ALGORITHMS)
     _check_choice("passive learner", passive, PASSIVE)
     bad = set(options) - _OPTIONS[algorithm]
     if bad:
         raise ValueError(
             f"unknown options {sorted(bad)} for {algorithm!r}; valid: {sorted(_OPTIONS[algorithm])}"
         )
-    teacher: DFA | Callable | None = None
+    if algorithm == "maxsat":
+        _check_search_args(options.get("noise"), options.get("max_states"),
+                           options.get("time_limit"), options.get("solver", "g3"))
+    if algorithm == "edsm_noisy":
+        check_merge_args(options.get("tolerance", 0.1), options.get("alpha", 0.05))
     if algorithm == "lstar":
-        if isinstance(oracle, DFA) or callable(oracle):
-            teacher = oracle
-        else:
+        if not (isinstance(oracle, DFA) or callable(oracle)):
             _check_choice("oracle", oracle, ORACLES)
-        sat_only = sorted(set(options) - set(_LSTAR_OWN))
+        if oracle == "vote":
+            check_vote_args(options.get("noise", 0.0), options.get("alpha", 0.01))
+        vote_only = sorted(set(options) & set(_VOTE_OPTIONS))
+        if vote_only and oracle != "vote":
+            raise ValueError(f"options {vote_only} are for oracle='vote', got oracle="
+                             f"{oracle if isinstance(oracle, str) else type(oracle).__name__!r}")
+        sat_only = sorted(set(options) - set(_LSTAR_OWN) - set(_VOTE_OPTIONS))
         if sat_only and not (oracle == "hybrid" and passive == "sat"):
             raise ValueError(
                 f"options {sat_only} are for the SAT model of oracle='hybrid', passive='sat' "
                 f"(got oracle={oracle if isinstance(oracle, str) else type(oracle).__name__!r}, "
                 f"passive={passive!r}); L*'s own options: {list(_LSTAR_OWN)}"
             )
-    if algorithm not in NOISY and traces.conflicting():
-        w = traces.conflicting()[0]
-        raise ValueError(
-            f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
-            f"({len(traces.conflicting())} conflicting traces): {algorithm!r} fits the labels "
-            f"exactly; use a noise-tolerant learner: {list(NOISY)}"
-        )
-    return teacher
 
 
 def _lstar(

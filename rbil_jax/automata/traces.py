@@ -38,6 +38,7 @@ Word = tuple[int, ...]
 
 FORMAT = "rbil_jax.traces/1"
 CONFLICTS = ("keep", "refuse")
+_LEVEL = 1 + 1e-9  # TraceSet.voted's tolerance on its test's level
 
 
 def _encode(trace: Any, fluents: tuple[str, ...], drop_empty: bool) -> Word:
@@ -67,6 +68,15 @@ def _encode(trace: Any, fluents: tuple[str, ...], drop_empty: bool) -> Word:
 def _names(word: Sequence[int], fluents: Sequence[str]) -> list[list[str]]:
     """A symbol word as a list of sorted fluent-name lists (for messages and JSON)."""
     return [sorted(valuation(s, fluents)) for s in word]
+
+
+def check_vote_args(noise: Any, alpha: Any) -> None:
+    """Raise ``ValueError`` unless ``noise`` is a number in ``[0, 0.5)`` and ``alpha`` one in
+    ``(0, 1)`` (:meth:`TraceSet.voted`'s)."""
+    if isinstance(noise, bool) or not isinstance(noise, int | float) or not 0 <= noise < 0.5:
+        raise ValueError(f"noise must be a number in [0, 0.5), got {noise!r}")
+    if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0 < alpha < 1:
+        raise ValueError(f"alpha must be a number in (0, 1), got {alpha!r}")
 
 
 class TraceSet:
@@ -200,6 +210,39 @@ class TraceSet:
         for w in self.positive + self.negative:
             used.update(w)
         return sorted(used)
+
+    def voted(self, noise: float = 0.0, alpha: float = 0.01) -> TraceSet:
+        """The same traces, each distinct trace given one label by its votes (every
+        occurrence kept), in a set that refuses conflicts.
+
+        A trace seen ``n`` times, ``k`` of them positive, is positive when ``k > n - k`` and
+        ``k`` positive labels are unlikely from a negative trace whose labels flip with
+        probability ``noise``: ``P(Binomial(n, noise) >= k) <= alpha / D`` over the ``D``
+        distinct traces (Bonferroni's: ``alpha`` bounds the chance that any negative trace is
+        voted positive). Every other trace is negative (the closed world: evidence makes a
+        positive). With ``noise=0`` the test always passes and the rule is the majority (a tie
+        is negative).
+
+        Args:
+          noise: a bound on the label flip probability, in ``[0, 0.5)``.
+          alpha: the family-wise level, in ``(0, 1)``.
+
+        Raises:
+          ValueError: ``noise`` or ``alpha`` outside its range.
+        """
+        from scipy.stats import binom
+
+        check_vote_args(noise, alpha)
+        pos: list[Word] = []
+        neg: list[Word] = []
+        counts = self.counts()
+        # (the level's relative 1e-9: a tail equal to it passes whatever its rounding)
+        level = alpha / max(len(counts), 1) * _LEVEL
+        for w, (k, j) in counts.items():
+            n = k + j
+            yes = k > j and (noise == 0 or float(binom.sf(k - 1, n, noise)) <= level)
+            (pos if yes else neg).extend([w] * n)
+        return TraceSet(self.fluents, pos, neg, self.drop_empty)
 
     def reordered(self, fluents: Sequence[str]) -> TraceSet:
         """The same traces over the same fluents in the order ``fluents`` (each symbol's
