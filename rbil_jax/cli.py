@@ -99,6 +99,23 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _json_object(text: str, flag: str) -> dict:
+    """``text`` parsed as a JSON object.
+
+    Raises:
+      ValueError: not valid JSON, or not an object (the message names ``flag``).
+    """
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{flag} is not valid JSON: {e}") from e
+    if not isinstance(value, dict):
+        raise ValueError(f"{flag} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     import datetime
     from pathlib import Path
@@ -131,6 +148,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.refine_rounds is not None:
         options["refine_rounds"] = args.refine_rounds
     try:
+        if args.dfa_options is not None:
+            options["dfa_options"] = _json_object(args.dfa_options, "--dfa-options")
         cfg = ImitationConfig(game=args.game, **options)
         traces = TraceSet.load(args.traces) if args.traces else None
         dfa = DFA.from_json(args.dfa) if args.dfa else None
@@ -163,7 +182,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``rbil sweep``: every input checked first (a bad one: exit code 2, nothing written)."""
     import datetime
-    import json
     from pathlib import Path
 
     from rbil_jax.pipeline import sweep as sw
@@ -180,12 +198,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         sw.start_runtime(*runtime)
     _import_modules(args.imports)
     try:
-        try:
-            config = json.loads(args.config) if args.config is not None else {}
-        except json.JSONDecodeError as e:
-            raise ValueError(f"--config is not valid JSON: {e}") from e
-        if not isinstance(config, dict):
-            raise ValueError(f"--config must be a JSON object, got {type(config).__name__}")
+        config = _json_object(args.config, "--config") if args.config is not None else {}
         config.update({"quick": True} if args.quick else {})
         if args.episodes is not None:
             config["n_episodes"] = args.episodes
@@ -312,6 +325,10 @@ def _add_run(sub: Any) -> None:
                    f"{LEARNING_DEFAULTS['oracle']}, the paper's; {per_game})")
     r.add_argument("--passive", choices=PASSIVE,
                    help=f"the passive model behind --oracle hybrid (default {defaults.passive})")
+    r.add_argument("--dfa-options", dest="dfa_options", metavar="JSON",
+                   help="the DFA learner's options as a JSON object, e.g. '{\"noise\": 0.11}' "
+                   "(the vote oracle's or maxsat's flip-rate bound) or '{\"time_limit\": 60}' "
+                   "(maxsat)")
     r.add_argument("--trace-stop", dest="trace_stop", choices=TRACE_STOPS,
                    help="where collected episodes stop: at the goal (accept), at the goal with "
                    "the expert going on after a wrong step as if it had not happened (recover), "
@@ -345,7 +362,7 @@ def _add_run(sub: Any) -> None:
                    "--quick; 0: never)")
     r.add_argument("--label-noise", dest="label_noise", type=float, default=0.0,
                    help="flip each collected trace's label with this probability (learn with "
-                   "--algorithm maxsat or edsm_noisy)")
+                   "--algorithm maxsat or edsm_noisy, or lstar with --oracle vote)")
     r.add_argument("--fluent-noise", dest="fluent_noise", type=float, default=0.0,
                    help="flip each collected fluent bit per step with this probability")
     r.add_argument("--quick", action="store_true", help="tiny budgets (smoke runs)")

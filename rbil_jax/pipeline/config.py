@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE
+from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE, check_options
 from rbil_jax.bolt import SHAPING_MODES
 from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
@@ -55,6 +55,9 @@ class ImitationConfig:
         over the game's fluents; ``task`` must then be ``None``.
       seed: the run's seed (expert, traces, learner and evaluation keys derive from it).
       algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
+      dfa_options: the DFA learner's options (``learn_dfa``'s ``**options``), e.g.
+        ``{"noise": 0.11}`` for L* with the vote oracle or for maxsat, ``{"time_limit": 60}``
+        for maxsat; checked against the learner (algorithm and oracle) at once.
       prefixes: label every prefix of each episode too.
       label_noise: flip each collected trace's label with this probability (experiments with
         imperfect demonstrations: learn with a noise-tolerant ``algorithm``, ``"maxsat"`` or
@@ -131,6 +134,7 @@ class ImitationConfig:
     algorithm: str | None = None
     oracle: str | None = None
     passive: str = "rpni"
+    dfa_options: dict = dataclasses.field(default_factory=dict)
     prefixes: bool = True
     label_noise: float = 0.0
     fluent_noise: float = 0.0
@@ -194,10 +198,12 @@ class ImitationConfig:
             if not 1 <= int(getattr(self, name)) <= MAX_EPISODES:
                 raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
                                  f"{getattr(self, name)}")
-        if (self.label_noise or self.fluent_noise) and self.algorithm not in NOISY:
+        check_options(self.algorithm, self.oracle, self.passive, self.dfa_options)
+        tolerant = self.algorithm in NOISY or (self.algorithm, self.oracle) == ("lstar", "vote")
+        if (self.label_noise or self.fluent_noise) and not tolerant:
             raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
-                             f"noise-tolerant algorithm ({', '.join(NOISY)}), not "
-                             f"{self.algorithm!r}")
+                             f"noise-tolerant algorithm ({', '.join(NOISY)}, or lstar with "
+                             f"oracle 'vote'), not {self.algorithm!r}")
         if not 0 <= int(self.refine_rounds) <= MAX_REFINE_ROUNDS:
             raise ValueError(f"refine_rounds must be in [0, {MAX_REFINE_ROUNDS}], got "
                              f"{self.refine_rounds}")

@@ -291,10 +291,12 @@ def learn(cfg: ImitationConfig, traces: TraceSet) -> Learned:
 
 
 def learner_options(cfg: ImitationConfig) -> dict[str, Any]:
-    """The :func:`rbil_jax.learn_dfa` options of the config's DFA learner."""
+    """The :func:`rbil_jax.learn_dfa` options of the config's DFA learner (with its
+    ``dfa_options``)."""
     if cfg.algorithm == "lstar":
-        return {"algorithm": "lstar", "oracle": cfg.oracle, "passive": cfg.passive}
-    return {"algorithm": cfg.algorithm}
+        return {"algorithm": "lstar", "oracle": cfg.oracle, "passive": cfg.passive,
+                **cfg.dfa_options}
+    return {"algorithm": cfg.algorithm, **cfg.dfa_options}
 
 
 def confidence(cfg: ImitationConfig, traces: TraceSet) -> dict[str, Any]:
