@@ -135,6 +135,37 @@ def feasible_symbols(env: Any, k: int) -> list[int] | None:
     return None
 
 
+def feasible_words(env: Any, fluents: Sequence[str]) -> DFA | None:
+    """The words over ``fluents`` (``env``'s, in this order) that ``env``'s episodes can
+    produce as far as it declares them, as a DFA accepting exactly those: with
+    ``env.exclusive_fluents`` at most one fluent per step, with ``env.once_fluents`` each
+    fluent on at most one step; ``None`` when it declares neither (every word). Its states
+    are the sets of fluents seen so far, and a rejecting sink.
+
+    Raises:
+      ValueError: ``fluents`` are not ``env``'s fluent names.
+    """
+    fluents = tuple(fluents)
+    if sorted(fluents) != sorted(getattr(env, "fluent_names", ())):
+        raise ValueError(f"fluents {list(fluents)} are not the env's {list(env.fluent_names)}")
+    exclusive = bool(getattr(env, "exclusive_fluents", False))
+    once = bool(getattr(env, "once_fluents", False))
+    if not (exclusive or once):
+        return None
+    k = len(fluents)
+    seen = 1 << k if once else 1  # the states: the fluents seen so far (one without "once")
+    dead = seen
+    table = np.full((seen + 1, 1 << k), dead, np.int64)
+    for q in range(seen):
+        for s in range(1 << k):
+            if exclusive and s & (s - 1):
+                continue
+            if once and q & s:
+                continue
+            table[q, s] = q | s if once else q
+    return DFA.create(table, [True] * seen + [False], 0, fluents)
+
+
 def potentials(dfa: DFA, reward: float, symbols: Sequence[int] | None = None) -> np.ndarray:
     """``float32[Q]`` temprl potentials ``r * (L(q0) - L(q)) / L(q0)`` (see module docstring);
     ``L`` counts only ``symbols`` (default all; see :func:`feasible_symbols`)."""

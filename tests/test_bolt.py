@@ -498,3 +498,28 @@ def test_brax_wrapper_pays_the_bolts_fail_reward_exactly_once(shaping):
         assert float(s2.reward) == -3.0
     with pytest.raises(TypeError):
         BraxBoltWrapper(_brax_corridor(), bolt, fail_reward=-3.0)  # the removed second one
+
+
+def test_feasible_words_follows_the_declared_fluents():
+    """``feasible_words``: exclusive (one fluent per step), once (each fluent once), both, or
+    None; its fluent order is the caller's; foreign fluents raise."""
+    import types
+
+    from rbil_jax.automata.dfa import accepts_symbols
+    from rbil_jax.bolt import feasible_words
+
+    def env(exclusive, once):
+        return types.SimpleNamespace(fluent_names=("a", "b"), exclusive_fluents=exclusive,
+                                     once_fluents=once)
+
+    words = [(), (1, 1), (3,), (1, 2), (2, 0, 2), (3, 1)]
+    assert feasible_words(env(False, False), ("a", "b")) is None
+    expect = {(True, False): [1, 1, 0, 1, 1, 0], (False, True): [1, 0, 1, 1, 0, 0],
+              (True, True): [1, 0, 0, 1, 0, 0]}
+    for (ex, once), want in expect.items():
+        got = accepts_symbols(feasible_words(env(ex, once), ("a", "b")), words)
+        assert got.tolist() == [bool(w) for w in want], (ex, once)
+    swapped = feasible_words(env(False, True), ("b", "a"))
+    assert swapped.fluents == ("b", "a")
+    with pytest.raises(ValueError, match="are not the env's"):
+        feasible_words(env(True, True), ("a", "c"))

@@ -577,3 +577,35 @@ def test_ball_reset_spreads_raw_seeds():
         for s in (env.reset(jax.random.key(i), p)[1] for i in range(40))
     }
     assert len(starts) >= 12  # 18 possible starts
+
+
+@pytest.mark.parametrize("name", ["breakout-bullets", "breakout-ball"])
+def test_every_episode_is_a_feasible_word(name):
+    """Random play (with the scripted sweep for bullets, which empties every column): each
+    episode's fluent word is one that ``feasible_words`` accepts, and it rejects a column
+    emptied twice or two columns on one step."""
+    from rbil_jax.automata.dfa import accepts_symbols
+    from rbil_jax.bolt import feasible_words
+
+    env, p = rbil_jax.make(name)
+    f = feasible_words(env, env.fluent_names)
+    _, tr = rollout(env, p, random_policy(env, p), jax.random.PRNGKey(0), 64, 400,
+                    keep=("terminated", "truncated", "fluents"))
+    fl, done = np.asarray(tr["fluents"]), np.asarray(tr["terminated"] | tr["truncated"])
+    words, events = [], 0
+    for e in range(fl.shape[1]):
+        word = []
+        for t in range(fl.shape[0]):
+            word.append(int(sum(1 << i for i in np.flatnonzero(fl[t, e]))))
+            if done[t, e]:
+                words.append(tuple(word))
+                word = []
+        words.append(tuple(word))
+        events += int(fl[:, e].sum())
+    if name == "breakout-bullets":
+        trace, *_ = sweep_actions_bullets(env, p)
+        words.append(tuple(int(sum(1 << i for i in np.flatnonzero(x))) for x in trace))
+        events += 3
+    assert events > 0 and accepts_symbols(f, words).all()
+    assert not accepts_symbols(f, [(2, 0, 2), (1, 2, 1), (3,)]).any()
+    assert accepts_symbols(f, [(), (4, 0, 1, 2), (1, 2, 4)]).all()

@@ -137,6 +137,9 @@ class Environment:
     #: True if at most one fluent is true on any transition (one event per step); the bolt's
     #: shaping then measures DFA distances over those symbols only
     exclusive_fluents: bool = False
+    #: True if each fluent is true on at most one step of an episode (an event that cannot
+    #: recur, as a Breakout column emptied); :func:`rbil_jax.bolt.feasible_words` uses it
+    once_fluents: bool = False
 
     @property
     def name(self) -> str:

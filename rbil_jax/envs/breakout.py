@@ -243,6 +243,7 @@ class _Breakout(Environment):
         self.height = self.rows + self.gap + 2
         self.fluent_names = tuple(f"c{i}" for i in range(self.cols))
         self.exclusive_fluents = True  # at most one brick (one column) goes per step
+        self.once_fluents = True  # a column empties once: bricks never come back
 
     # equal geometry -> equal env: jitted methods (static self) share their compile cache
     def _key(self) -> tuple:
