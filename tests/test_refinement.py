@@ -4,6 +4,7 @@ and the TraceSet pieces it uses (``reordered``, ``merged``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -242,3 +243,45 @@ def test_a_probe_agent_of_the_learners_own_learner_is_the_learner(monkeypatch):
     for k in ("success_rate", "env_steps", "success_rate_greedy"):
         assert given.data["learner"][k] == report.data["learner"][k]
     assert given.data["learner"]["curve"] == report.data["learner"]["curve"]
+
+
+def test_label_noise_share_is_the_rate_of_negative_labels_on_accepted_traces():
+    fl = ("red", "green", "blue", "bad_beep")
+    r, g, b = (1,), (2,), (4,)
+    _, true = stages.true_task(ImitationConfig())
+    clean = TraceSet(fl, [r + g + b] * 8, [r, r + g] * 10)
+    assert stages.label_noise_share(clean, true) == 0.0
+    noisy = TraceSet(fl, [r + g + b] * 8 + [r] * 2, [r, r + g] * 10 + [r + g + b] * 2,
+                     conflicts="keep")
+    assert stages.label_noise_share(noisy, true) == pytest.approx(2 / 10)
+    table = np.zeros((1, 1 << len(true.fluents)), np.int32)
+    nothing = DFA.create(table, np.array([False]), 0, true.fluents)
+    assert stages.label_noise_share(noisy, nothing) == 0.0
+
+
+def test_label_noise_alone_does_not_make_a_probe_refine(agent):
+    """With 20% label noise the true DFA "accepts" about a fifth of the successful probe
+    episodes that their labels reject; discounted by that rate, the round does not refine.
+    The discount is the stated one: false accepts minus the rate times the accepted ones."""
+    cfg, true, trained = agent
+    noisy = dataclasses.replace(cfg, label_noise=0.2, algorithm="maxsat")
+    key = jax.random.PRNGKey(5)
+    raw = stages.probe(noisy, trained, true, true, key)
+    assert raw.false_accepts > noisy.refine_share and raw.refine  # undiscounted: refines
+    calm = stages.probe(noisy, trained, true, true, key, noise_share=0.2)
+    assert calm.false_accepts == raw.false_accepts and not calm.refine
+    assert calm.entry()["noise_share"] == 0.2
+    # the host count: the same whole episodes, labelled with the same noise
+    eps = stages.play(noisy, trained, key)
+    whole = stages._noisy_traces(dataclasses.replace(noisy, prefixes=False), eps, true,
+                                 trained.env.fluent_names, 1).reordered(true.fluents)
+    table = np.zeros((1, 1 << len(true.fluents)), np.int32)
+    everything = DFA.create(table, np.array([True]), 0, true.fluents)
+    for dfa in (true, everything):
+        fa = accepts_symbols(dfa.numpy(), list(whole.negative)).sum()
+        ta = accepts_symbols(dfa.numpy(), list(whole.positive)).sum()
+        for share in (0.0, 0.1, 0.2):
+            p = stages.probe(noisy, trained, dfa, true, key, noise_share=share)
+            assert p.false_accepts == pytest.approx(fa / len(whole))
+            excess = (fa - share * (fa + ta)) / len(whole)
+            assert p.refine == bool(excess >= noisy.refine_share), (dfa.n_states, share)

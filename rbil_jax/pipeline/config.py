@@ -89,7 +89,9 @@ class ImitationConfig:
         (0: never; ``None``: :data:`REFINE_ROUNDS`, or 0 with ``quick``, where a probe agent
         on a tiny budget finds nothing).
       refine_share: the share of probe episodes accepted by the learned DFA and rejected by
-        the labels at which a round refines, in ``(0, 1]``.
+        the labels, beyond those that label noise explains (the learned DFA's own rate of
+        such traces in its training set, :func:`~rbil_jax.pipeline.stages.label_noise_share`),
+        at which a round refines, in ``(0, 1]``.
       refine_algo: the probe agent's learner (:data:`rbil_jax.learners.registry.ALGOS`;
         ``None``: ``"q_crm"`` where the learner's env has the tabular protocol, else
         ``learner_algo``), at its preset for the learner's env.

@@ -418,7 +418,8 @@ def _refined_dfa(cfg, run: RunDir, early: _Early, say) -> tuple[stages.Learned, 
                                       None, say) if as_learner else
                  stages.train_probe_agent(cfg, learned.dfa, jax.random.fold_in(key, r), say))
         pr = stages.probe(cfg, agent, learned.dfa, early.true_dfa,
-                          jax.random.fold_in(key, 100 + r), salt=r)
+                          jax.random.fold_in(key, 100 + r), salt=r,
+                          noise_share=stages.label_noise_share(traces, learned.dfa))
         rounds.append({"round": r, **pr.entry(), "agent_env_steps": int(agent.env_steps),
                        "agent_success_learned_dfa": _last_success(agent.metrics),
                        "dfa_states_before": int(learned.dfa.n_states)})

@@ -447,7 +447,11 @@ class Probe:
       episodes: the number of probe episodes.
       false_accepts: the share of them that the learned DFA accepts and the labeller does not
         (a shortcut the learner found); false_rejects: the reverse.
-      refine: whether ``false_accepts`` reaches ``cfg.refine_share``.
+      noise_share: the share of the learned DFA's accepted training traces that their labels
+        reject (:func:`label_noise_share`: 0 for an exact learner; about the flip rate for a
+        noise-tolerant one), the false accepts that label noise alone explains.
+      refine: whether the false accepts beyond those, ``false_accepts - noise_share *
+        (the share of probe episodes the learned DFA accepts)``, reach ``cfg.refine_share``.
     """
 
     traces: TraceSet
@@ -455,22 +459,25 @@ class Probe:
     false_accepts: float
     false_rejects: float
     refine: bool
+    noise_share: float = 0.0
 
     def entry(self) -> dict[str, Any]:
         """The report's figures of the probe (no traces)."""
         return {"episodes": self.episodes, "false_accepts": self.false_accepts,
-                "false_rejects": self.false_rejects, "refine": self.refine,
+                "false_rejects": self.false_rejects, "noise_share": self.noise_share,
+                "refine": self.refine,
                 "n_positive": len(self.traces.positive),
                 "n_negative": len(self.traces.negative)}
 
 
 def probe(cfg: ImitationConfig, trained: Trained, learned_dfa: DFA, true_dfa: DFA,
-          key: jax.Array, salt: int = 1) -> Probe:
+          key: jax.Array, salt: int = 1, noise_share: float = 0.0) -> Probe:
     """Play an agent trained on ``learned_dfa`` (:func:`play`, a key of its own), label its
     episodes with the task as the expert's are labelled (``true_dfa``, the config's noise
     seeded by ``salt``), and count the episodes on which the learned DFA and the labels
     disagree: the counterexamples an equivalence query would return, found where an agent
-    rewarded by the learned DFA goes."""
+    rewarded by the learned DFA goes. ``noise_share`` (:func:`label_noise_share` of the
+    training traces) discounts the false accepts that label noise explains."""
     from rbil_jax.automata.dfa import accepts_symbols
 
     eps = play(cfg, trained, key)
@@ -480,9 +487,24 @@ def probe(cfg: ImitationConfig, trained: Trained, learned_dfa: DFA, true_dfa: DF
     d = learned_dfa.numpy()
     n = len(whole)
     fa = int(accepts_symbols(d, list(whole.negative)).sum()) if whole.negative else 0
-    fr = int((~accepts_symbols(d, list(whole.positive))).sum()) if whole.positive else 0
+    ta = int(accepts_symbols(d, list(whole.positive)).sum()) if whole.positive else 0
+    fr = len(whole.positive) - ta
     traces = _noisy_traces(cfg, eps, true_dfa, names, salt)
-    return Probe(traces, n, fa / n, fr / n, fa / n >= cfg.refine_share)
+    excess = (fa - noise_share * (fa + ta)) / n
+    return Probe(traces, n, fa / n, fr / n, excess >= cfg.refine_share, float(noise_share))
+
+
+def label_noise_share(traces: TraceSet, dfa: DFA) -> float:
+    """The share of the traces ``dfa`` accepts that are labelled negative (0 when it accepts
+    none): how often the labels reject what the learned DFA accepts on its own training data,
+    the rate at which label noise alone makes a probe episode a false accept."""
+    from rbil_jax.automata.dfa import accepts_symbols
+
+    ts = traces.reordered(dfa.fluents)
+    d = dfa.numpy()
+    neg = int(accepts_symbols(d, list(ts.negative)).sum()) if ts.negative else 0
+    pos = int(accepts_symbols(d, list(ts.positive)).sum()) if ts.positive else 0
+    return neg / (neg + pos) if neg + pos else 0.0
 
 
 def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
