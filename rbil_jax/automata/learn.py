@@ -504,15 +504,10 @@ def _learn_noisy(
     soft negatives, the traces' own labels are hard; the size criterion (``noise`` or MDL)
     counts the walks the DFA accepts (``info["walks_accepted"]``).
     """
-    from rbil_jax.automata.maxsat import _check_search_args, maxsat_identify
-    from rbil_jax.automata.noisy import check_merge_args, edsm_noisy
+    from rbil_jax.automata.maxsat import maxsat_identify
+    from rbil_jax.automata.noisy import edsm_noisy
 
-    if algorithm == "edsm_noisy":
-        check_merge_args(options.get("tolerance", 0.1), options.get("alpha", 0.05))
-    if algorithm == "maxsat":
-        _check_search_args(options.get("noise"), options.get("max_states"),
-                           options.get("time_limit"), options.get("solver", "g3"))
-    t0 = time.perf_counter()
+    t0 = time.perf_counter()  # (the options were checked by check_options)
     fl, k_sym = traces.fluents, 1 << len(traces.fluents)
     words, counts = traces.words_and_counts()
     n_walks, seed = options.get("random_walks", 0), options.get("seed", 0)
