@@ -245,6 +245,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
     opts = {"oracle": args.oracle, "passive": args.passive} if args.algorithm == "lstar" else {}
     try:
+        if args.options is not None:
+            opts.update(_json_object(args.options, "--options"))
         traces = TraceSet.load(args.traces)
         dfa, info = learn_dfa(traces, algorithm=args.algorithm, return_info=True, **opts)
         conf = None if args.no_confidence else dfa_confidence(
@@ -423,6 +425,9 @@ def _add_learn(sub: Any) -> None:
     le.add_argument("--algorithm", choices=ALGORITHMS, default="rpni")
     le.add_argument("--oracle", choices=ORACLES, default="open")
     le.add_argument("--passive", choices=PASSIVE, default="rpni")
+    le.add_argument("--options", metavar="JSON",
+                    help="the learner's options as a JSON object, e.g. '{\"noise\": 0.11}' with "
+                    "--oracle vote, '{\"time_limit\": 60}' with --algorithm maxsat")
     le.add_argument("--out", help="write the learned DFA JSON here")
     le.add_argument("--seed", type=int, default=0, help="the confidence figures' seed")
     le.add_argument("--folds", type=int, default=5, help="cross-validation folds (default 5)")

@@ -89,6 +89,28 @@ def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
     assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
 
 
+def test_cli_learn_passes_the_learners_options(tmp_path, capsys, monkeypatch):
+    """``rbil learn --oracle vote --options '{"noise": ...}'``: the vote's bound decides, a
+    bad option exits 2 and writes nothing."""
+    monkeypatch.chdir(tmp_path)
+    # [a] twice positive, never negative: a majority, but not beyond a 20% flip rate
+    noisy = {"fluents": ["a", "b"], "drop_empty": False, "conflicts": "keep",
+             "positive": [[1, 2]] * 9 + [[1]] * 2, "negative": [[1, 2]]}
+    (tmp_path / "t.json").write_text(json.dumps(noisy))
+    for options, accepts_a in ((None, True), ('{"noise": 0.2}', False)):
+        args = ["learn", "t.json", "--algorithm", "lstar", "--oracle", "vote", "--out", "d.json",
+                "--no-confidence"] + (["--options", options] if options else [])
+        code, _ = run_cli(args, capsys)
+        assert code == 0
+        dfa = DFA.from_json("d.json")
+        assert dfa.accepts([{"a"}, {"b"}]) and dfa.accepts([{"a"}]) == accepts_a
+    (tmp_path / "d.json").unlink()
+    code, out = run_cli(["learn", "t.json", "--algorithm", "lstar", "--oracle", "vote",
+                         "--options", '{"noise": 0.9}', "--out", "d.json"], capsys)
+    assert code == 2 and "noise must be a number in [0, 0.5)" in out.err
+    assert not (tmp_path / "d.json").exists()
+
+
 # --------------------------------------------------------------------------------------------
 # the persistent compile cache of rbil run / rbil sweep
 # --------------------------------------------------------------------------------------------
