@@ -1011,7 +1011,7 @@ def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
     others = {}
     for x in rows:
         if x["learner"] != NOISY_LEARNER and x["learner"] in ("maxsat (noise bound)",
-                                                               "edsm_noisy"):
+                                                               "edsm_noisy", "lstar (vote)"):
             n, k = others.get(x["learner"], (0, 0))
             others[x["learner"]] = (n + 1, k + bool(x.get("equivalent_until_accept")))
     good = [g for g, seeds in per_game.items() if all(seeds.values())]
@@ -1031,7 +1031,8 @@ def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
 def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
            _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
-    ls = {x["game"]: x for x in r.get("learner_success") or []}
+    ls = {x["game"]: x for x in r.get("learner_success") or []
+          if x.get("learner", NOISY_LEARNER) == NOISY_LEARNER}
     ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
     fig = ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})" for g, x in ls.items())
     missing = [g for g in SUCCESS_GOALS if g not in ls]

@@ -10,24 +10,29 @@ same set:
 * ``maxsat`` with ``noise=None`` (minimum description length) and with the noise bound
   ``noise = 1.1 p`` (a user who knows roughly how noisy the labels are), each with a time limit;
 * ``edsm_noisy`` (the noise-tolerant merge test, default tolerance and alpha);
+* L* with the vote oracle (``oracle="vote"``, the noise bound ``1.1 p``);
 * the exact learners RPNI, EDSM, SAT and L* (the game's default oracle), which refuse a set with
   conflicting labels: the table shows what each does (the error, or its states).
 
 A learned DFA is judged as the pipeline judges it: equivalent to the true DFA up to the first
 acceptance (:func:`rbil_jax.automata.dfa.stop_at_accept`) over the symbols the traces and the
-held-out play contain. For the noise-tolerant learners the confidence figures a user can read
-without the true DFA (:func:`rbil_jax.automata.confidence.dfa_confidence`, 3 folds, 5 bootstrap
-resamples, as ``rbil learn`` and the report compute them) are recorded, and the confidence
-table compares bootstrap stability of the equivalent and the non-equivalent DFAs.
+held-out play contain; and, where the expert env declares which words its episodes can produce
+(:func:`rbil_jax.bolt.feasible_words`), also on those words alone. For the noise-tolerant
+learners the confidence figures a user can read without the true DFA
+(:func:`rbil_jax.automata.confidence.dfa_confidence`, 3 folds, 5 bootstrap resamples, as ``rbil
+learn`` and the report compute them) are recorded, and the confidence table compares bootstrap
+stability of the equivalent and the non-equivalent DFAs.
 
 The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the whole episodes
 (no prefixes) of the first 1000 expert episodes of seed 0, 10% label noise. With
 ``--learner-success``, ``rbil_jax.imitate`` trains the learner on the DFA MaxSAT learns from the
-10%-noise traces of seed 0 (each game, one seed), judged by the true DFA.
+10%-noise traces of seed 0 (each game, one seed), judged by the true DFA
+(``--success-learner LABEL``: another noise-tolerant learner's DFA).
 
     python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
     python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
     python -m benchmarks.noisy_learning --learner-success --merge --games breakout --seeds 0
+    python -m benchmarks.noisy_learning --learners "lstar (vote)" --merge   # one learner
     python -m benchmarks.noisy_learning --quick               # as --smoke, XLA's full codegen
     python -m benchmarks.noisy_learning --smoke               # quick budgets, sapientino
 """
@@ -62,7 +67,8 @@ MAXSAT_BUDGET_S = 30.0  # maxsat's search (returns its best DFA so far after it)
 SAT_MAX_STATES = 30  # the exact SAT learner gives up beyond
 CONFIDENCE = {"folds": 3, "resamples": 5}  # as the pipeline's report
 TIMING_REPEATS = 3
-NOISY_LEARNERS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy")
+SUCCESS_LEARNER = "maxsat (MDL)"  # the DFA learner of --learner-success (by default)
+NOISY_LEARNERS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy", "lstar (vote)")
 
 
 def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
@@ -73,6 +79,8 @@ def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
         ("maxsat (noise bound)", "maxsat",
          {"noise": round(NOISE_BOUND_FACTOR * p, 4), "time_limit": MAXSAT_BUDGET_S}),
         ("edsm_noisy", "edsm_noisy", {}),
+        ("lstar (vote)", "lstar", {"oracle": "vote", "noise": round(NOISE_BOUND_FACTOR * p, 4),
+                                   "max_states": LSTAR_MAX_STATES}),
         ("rpni", "rpni", {}),
         ("edsm", "edsm", {}),
         ("sat", "sat", {"max_states": SAT_MAX_STATES}),
@@ -80,18 +88,27 @@ def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
     ]
 
 
-def judge(dfa: Any, true: Any, seen: set[int]) -> dict[str, Any]:
-    """The pipeline's equivalence figures of ``dfa`` against ``true`` on the ``seen`` symbols."""
-    from rbil_jax.automata.dfa import equivalent, stop_at_accept
+def judge(dfa: Any, true: Any, seen: set[int], feasible: Any = None) -> dict[str, Any]:
+    """The pipeline's equivalence figures of ``dfa`` against ``true`` on the ``seen`` symbols,
+    and (``feasible``: the expert env's :func:`rbil_jax.bolt.feasible_words`, else None) the
+    same on the words the env can produce."""
+    from rbil_jax.automata.dfa import equivalent, intersection, stop_at_accept
 
-    eq, cex = equivalent(stop_at_accept(dfa), stop_at_accept(true), symbols=seen)
+    a, b = stop_at_accept(dfa), stop_at_accept(true)
+    eq, cex = equivalent(a, b, symbols=seen)
     eq_seen, _ = equivalent(dfa, true, symbols=seen)
+    eq_feasible = None
+    if feasible is not None:
+        eq_feasible = bool(eq) or bool(equivalent(intersection(a, feasible),
+                                                  intersection(b, feasible), symbols=seen)[0])
     return {"equivalent_until_accept": bool(eq), "equivalent_on_seen_symbols": bool(eq_seen),
-            "counterexample_until_accept": None if cex is None else [sorted(v) for v in cex]}
+            "counterexample_until_accept": None if cex is None else [sorted(v) for v in cex],
+            "equivalent_feasible_until_accept": eq_feasible}
 
 
 def run_learner(traces: Any, algorithm: str, options: dict[str, Any], true: Any,
-                seen: set[int], with_confidence: bool, seed: int) -> dict[str, Any]:
+                seen: set[int], with_confidence: bool, seed: int,
+                feasible: Any = None) -> dict[str, Any]:
     """One learner on one trace set: its states, time, verdict, overruled traces, and
     (``with_confidence``) its confidence figures; an error is recorded, not raised."""
     from rbil_jax.automata.confidence import dfa_confidence
@@ -103,7 +120,7 @@ def run_learner(traces: Any, algorithm: str, options: dict[str, Any], true: Any,
     except (ValueError, RuntimeError) as e:
         return {"status": f"{type(e).__name__}: {e}"[:160], "time_s": time.perf_counter() - t0}
     row = {"status": "ok", "time_s": time.perf_counter() - t0, "states": int(dfa.n_states),
-           **judge(dfa, true, seen), "n_overruled": info.get("n_overruled"),
+           **judge(dfa, true, seen, feasible), "n_overruled": info.get("n_overruled"),
            "timed_out": info.get("timed_out"), "fallback": info.get("fallback"),
            "confidence": None}
     if with_confidence:
@@ -131,16 +148,30 @@ def trace_sets(entry: dict[str, Any], quick: bool, noise: list[float]):
     return cfg, true, seen, sets
 
 
+def feasible_of(cfg: Any, true: Any) -> Any:
+    """The words the expert env of ``cfg`` can produce (:func:`rbil_jax.bolt.feasible_words`
+    over ``true``'s fluents), or None where the env declares nothing."""
+    from rbil_jax.bolt import feasible_words
+    from rbil_jax.pipeline.games import get_game
+
+    env, _ = get_game(cfg.game).make_env("expert", cfg.env_kwargs)
+    return feasible_words(env, true.fluents)
+
+
 def run_game(entry: dict[str, Any], quick: bool, noise: list[float],
-             log: Any = print) -> list[dict[str, Any]]:
-    """Every learner on every noise level of one cached (game, seed): the rows."""
+             log: Any = print, only: list[str] | None = None) -> list[dict[str, Any]]:
+    """Every learner (or those labelled in ``only``) on every noise level of one cached
+    (game, seed): the rows."""
     cfg, true, seen, sets = trace_sets(entry, quick, noise)
+    feasible = feasible_of(cfg, true)
     rows = []
     for p, traces in sets:
         summ = traces.summary()
         for label, alg, opts in learners(cfg, p):
+            if only is not None and label not in only:
+                continue
             row = run_learner(traces, alg, opts, true, seen, label in NOISY_LEARNERS,
-                              entry["seed"])
+                              entry["seed"], feasible)
             rows.append({"game": entry["game"], "task": entry["task"], "seed": entry["seed"],
                          "noise": p, "learner": label, "algorithm": alg, "options": opts,
                          "true_states": int(true.n_states), "n_traces": len(traces),
@@ -186,19 +217,27 @@ def timing(entry: dict[str, Any], repeats: int = TIMING_REPEATS) -> dict[str, An
             "median_s": float(np.median(times)), **out}
 
 
-def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1) -> dict[str, Any]:
-    """``rbil_jax.imitate`` on the cached traces of ``entry`` with ``label_noise = p`` and
-    ``algorithm="maxsat"``: the learner trained on the learned DFA, judged by the true DFA."""
+def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1,
+                    label: str = SUCCESS_LEARNER) -> dict[str, Any]:
+    """``rbil_jax.imitate`` on the cached traces of ``entry`` with ``label_noise = p`` and the
+    DFA learner ``label`` (of :func:`learners`, with its options but L*'s state cap, through
+    ``dfa_options``): the learner trained on the learned DFA, judged by the true DFA."""
     from rbil_jax.pipeline.run import imitate
 
+    spec = noisy_cache.config(entry["game"], entry["seed"], quick)
+    _, alg, opts = next(x for x in learners(spec, p) if x[0] == label)
+    opts = {k: v for k, v in opts.items() if k != "max_states"}
+    oracle = opts.pop("oracle", None)
     cfg = noisy_cache.config(entry["game"], entry["seed"], quick, label_noise=p,
-                             algorithm="maxsat", confidence=False)
+                             algorithm=alg, confidence=False, dfa_options=opts,
+                             **({"oracle": oracle} if oracle else {}))
     _, _, _, sets = trace_sets(entry, quick, [p])
     t0 = time.perf_counter()
     rep = imitate(cfg, traces=sets[0][1], artifacts=False).data
     d, le = rep["dfa"], rep["learner"]
     return {"game": entry["game"], "task": entry["task"], "seed": entry["seed"], "noise": p,
-            "states": d["n_states"], "equivalent_until_accept": d["equivalent_until_accept"],
+            "learner": label, "dfa_options": opts, "states": d["n_states"],
+            "equivalent_until_accept": d["equivalent_until_accept"],
             "learner_success": le["success_rate"],
             "learner_success_learned_dfa": le["evaluation"].get("success_rate_learned_dfa"),
             "learner_env_steps": le["env_steps"],
@@ -235,7 +274,8 @@ def stability_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def run(quick: bool, smoke: bool, games: list[str] | None = None,
         seeds: list[int] | None = None, cache: Path | None = None, success: bool = False,
         timing_on: bool = True, sets_on: bool = True,
-        noise: list[float] | None = None) -> dict[str, Any]:
+        noise: list[float] | None = None, only: list[str] | None = None,
+        success_learner: str = SUCCESS_LEARNER) -> dict[str, Any]:
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
     on the first seed of each game."""
@@ -251,7 +291,7 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
             sets.append({k: entry[k] for k in ("game", "seed", "task", "stats", "expert_success",
                                                 "expert_env_steps", "expert_s", "collect_s")}
                         | {"command": cmd})
-            rows += [r | {"command": cmd} for r in run_game(entry, small, noise)]
+            rows += [r | {"command": cmd} for r in run_game(entry, small, noise, only=only)]
     result = {"quick": quick, "smoke": smoke, "noise_levels": noise, "rows": rows,
               "trace_sets": sets, "stability": stability_table(rows), "timing": None,
               "learner_success": ls}
@@ -260,23 +300,26 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
         result["timing"] = timing(entry, 1 if small else TIMING_REPEATS) | {"command": cmd}
     for g in games if success else []:
         entry = noisy_cache.collected(g, seeds[0], quick=small, cache=cache)
-        ls.append(learner_success(entry, small) | {"command": cmd})
+        ls.append(learner_success(entry, small, label=success_learner) | {"command": cmd})
         print(ls[-1], flush=True)
     return result
 
 
 def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
-    """``new`` with the rows, trace sets and learner-success runs of ``old`` whose (game,
-    seed, noise level) ``new`` did not run, and ``old``'s timing when ``new`` has none
-    (``--merge``)."""
+    """``new`` with the rows (by game, seed, noise level and learner), trace sets and
+    learner-success runs (by game, seed and noise level) of ``old`` that ``new`` did not
+    run, and ``old``'s timing when ``new`` has none (``--merge``)."""
     if not old:
         return new
     out = dict(new)
     for key in ("rows", "trace_sets", "learner_success"):
-        done = {(x["game"], x["seed"], x.get("noise")) for x in new[key]}
-        keep = [x for x in old.get(key) or []
-                if (x["game"], x["seed"], x.get("noise")) not in done]
-        out[key] = keep + new[key]
+        def ident(x: dict[str, Any], key: str = key) -> tuple:
+            who = {"rows": x.get("learner"),
+                   "learner_success": x.get("learner", SUCCESS_LEARNER)}.get(key)
+            return (x["game"], x["seed"], x.get("noise"), who)
+
+        done = {ident(x) for x in new[key]}
+        out[key] = [x for x in old.get(key) or [] if ident(x) not in done] + new[key]
     out["timing"] = new["timing"] or old.get("timing")
     out["noise_levels"] = sorted({*new["noise_levels"], *old.get("noise_levels", [])})
     out["stability"] = stability_table(out["rows"])
@@ -303,13 +346,18 @@ def _cell(r: dict[str, Any]) -> str:
             return "gave up (> cap)"
         return s.split(":")[0]
     mark = "✓" if r["equivalent_until_accept"] else "✗"
+    if not r["equivalent_until_accept"] and r.get("equivalent_feasible_until_accept"):
+        mark += " (✓ on feasible words)"
     flag = " (time limit)" if r.get("timed_out") else ""
     return f"{r['states']} {mark}{flag}"
 
 
 def _column(label: str) -> str:
-    """The main table's column of a learner: one L* column whatever the game's oracle."""
-    return "lstar (the game's oracle)" if label.startswith("lstar") else label
+    """The main table's column of a learner: one column for L* with the game's oracle,
+    whichever it is."""
+    if label.startswith("lstar") and label != "lstar (vote)":
+        return "lstar (the game's oracle)"
+    return label
 
 
 def _main_table(rows: list[dict[str, Any]]) -> str:
@@ -317,7 +365,7 @@ def _main_table(rows: list[dict[str, Any]]) -> str:
     keyed = {(r["game"], r["seed"], r["noise"], _column(r["learner"])): r for r in rows}
     body = []
     for g, s, p in dict.fromkeys((r["game"], r["seed"], r["noise"]) for r in rows):
-        first = keyed[g, s, p, labels[0]]
+        first = next(r for r in rows if (r["game"], r["seed"], r["noise"]) == (g, s, p))
         body.append([g, s, f"{100 * p:.0f}%", f"{first['n_traces']:,}", first["n_conflicting"],
                      *[_cell(keyed[g, s, p, lab]) if (g, s, p, lab) in keyed else "—"
                        for lab in labels]])
@@ -367,9 +415,13 @@ def markdown(r: dict[str, Any]) -> str:
         f"maxsat's noise bound is {NOISE_BOUND_FACTOR:g} p; time limit {MAXSAT_BUDGET_S:g} s; SAT "
         f"capped at {SAT_MAX_STATES} states, L* at {LSTAR_MAX_STATES}. \"(time limit)\": the "
         "search stopped at its limit and returned its best DFA so far, so such a cell depends "
-        "on the machine's load when it ran (each row's command is in the JSON).",
+        "on the machine's load when it ran (each row's command is in the JSON). \"(✓ on "
+        "feasible words)\": not equivalent, but equivalent on the words the expert env can "
+        "produce (`rbil_jax.bolt.feasible_words`: on Breakout each column is emptied at most "
+        "once), so every word telling the two apart is one no episode can give.",
         "",
         *goal_lines(NAME, r),
+        *_feasible_lines(rows),
         "",
         "Trace sets (seeds per game: "
         + ", ".join(f"{g} {sorted({s['seed'] for s in sets if s['game'] == g})}"
@@ -413,11 +465,13 @@ def markdown(r: dict[str, Any]) -> str:
     ls = r.get("learner_success") or []
     if ls:
         lines += ["", "### Learner trained on the noisy-learned DFA (one seed each)", "",
-                  md_table(["game", "task", "seed", "noise", "DFA states", "equivalent",
+                  md_table(["game", "task", "seed", "noise", "DFA learner", "DFA states",
+                            "equivalent",
                             "learner success (true DFA)", "by the learned DFA", "env steps",
                             "probe rounds that relearned the DFA", "wall s"],
                            [[x["game"], x["task"], x["seed"], f"{100 * x['noise']:.0f}%",
-                             x["states"], x["equivalent_until_accept"],
+                             x.get("learner", SUCCESS_LEARNER), x["states"],
+                             x["equivalent_until_accept"],
                              _fmt(x["learner_success"], ".3f"),
                              _fmt(x["learner_success_learned_dfa"], ".3f"),
                              f"{x['learner_env_steps']:,}", _probe_cell(x),
@@ -430,6 +484,31 @@ def markdown(r: dict[str, Any]) -> str:
         lines += [f"- {x['game']} seed {x['seed']}, {100 * x['noise']:.0f}%: "
                   f"{word(x['counterexample_until_accept'])}" for x in cex]
     return "\n".join(lines)
+
+
+def _feasible_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Per game where it differs from the plain verdict on some set, and per learner: the sets
+    whose DFA is equivalent on the feasible words (up to the first acceptance), at <= 10% and
+    at 20% noise."""
+    out = []
+    for g in dict.fromkeys(x["game"] for x in rows):
+        mine = [x for x in rows if x["game"] == g and x.get("status") == "ok"
+                and x.get("equivalent_feasible_until_accept") is not None]
+        if all(x["equivalent_feasible_until_accept"] == x["equivalent_until_accept"]
+               for x in mine):
+            continue
+        parts = []
+        for lab in dict.fromkeys(x["learner"] for x in mine):
+            cells = []
+            for name, levels in (("<= 10%", (0.0, 0.05, 0.1)), ("20%", (0.2,))):
+                xs = [x for x in mine if x["learner"] == lab and x["noise"] in levels]
+                if xs:
+                    ok = sum(bool(x["equivalent_feasible_until_accept"]) for x in xs)
+                    cells.append(f"{ok}/{len(xs)} sets at {name}")
+            parts.append(f"{lab} {', '.join(cells)}")
+        out.append(f"- {g}: learned DFA equivalent to the true one on the words the env can "
+                   f"produce, up to the first acceptance (not a goal): " + "; ".join(parts))
+    return out
 
 
 def _probe_cell(x: dict[str, Any]) -> str:
@@ -447,6 +526,8 @@ def _load(path: Path) -> dict[str, Any]:
 
 
 def main() -> None:
+    from rbil_jax.automata.learn import ORACLES
+
     p = bench_parser(__doc__, NAME, quick_help="as --smoke, with XLA's full code generation",
                      smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%%")
     p.add_argument("--games", nargs="+", choices=GAMES, default=None)
@@ -457,15 +538,25 @@ def main() -> None:
                    help="keep the stored rows of the (game, seed) pairs not rerun")
     p.add_argument("--learner-success", action="store_true",
                    help="also train the learner on MaxSAT's DFA at 10%% noise (first seed)")
+    p.add_argument("--success-learner", default=SUCCESS_LEARNER, metavar="LABEL",
+                   help=f"the DFA learner of --learner-success (default {SUCCESS_LEARNER!r})")
     p.add_argument("--no-timing", action="store_true", help="skip the timing run")
     p.add_argument("--no-sets", action="store_true",
                    help="skip the learners on the noisy sets (timing / learner success only)")
+    p.add_argument("--learners", nargs="+", default=None, metavar="LABEL",
+                   help="run only these learners (labels as in the tables; with --merge the "
+                        "stored rows of the others are kept)")
     p.add_argument("--noise", nargs="+", type=float, default=None,
                    help=f"the label noise levels (default {NOISE})")
     p.add_argument("--combine", nargs="+", type=Path, default=None, metavar="JSON",
                    help="only merge these results (e.g. of parallel runs into other folders, "
                         "later ones winning) into the stored one, and write it")
     a = p.parse_args()
+    known = {*NOISY_LEARNERS, "rpni", "edsm", "sat", *(f"lstar ({o})" for o in ORACLES)}
+    if a.learners and set(a.learners) - known:
+        p.error(f"unknown --learners {sorted(set(a.learners) - known)}; valid: {sorted(known)}")
+    if a.success_learner not in NOISY_LEARNERS:
+        p.error(f"--success-learner must be one of {list(NOISY_LEARNERS)}")
     if a.combine:
         result = stored_result(NAME, a.smoke)
         for path in a.combine:
@@ -476,7 +567,7 @@ def main() -> None:
         print(markdown(result))
         return
     result = run(a.quick, a.smoke, a.games, a.seeds, a.cache, a.learner_success,
-                 not a.no_timing, not a.no_sets, a.noise)
+                 not a.no_timing, not a.no_sets, a.noise, a.learners, a.success_learner)
     if a.merge:  # read at the end: runs of other games may have written meanwhile
         result = merge(result, stored_result(NAME, a.smoke))
     write_result(NAME, result, markdown(result), smoke=a.smoke)

@@ -786,18 +786,60 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": fail})}
     assert by["noisy_equivalent_10"]["met"] is False
     assert by["noisy_equivalent_20"]["met"] is None  # sapientino and minecraft may still hold
-    # merging replaces the rows of the (game, seed, noise) run again, keeps the others and
-    # recomputes the stability table
-    new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2)],
+    # merging replaces the rows of the (game, seed, noise, learner) run again, keeps the
+    # others (another learner's row of the same set among them) and recomputes the stability
+    new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2),
+                    _noisy_row("breakout", 0, 0.1, common.NOISY_LEARNER, False, 0.3)],
            "trace_sets": [], "learner_success": [], "timing": None, "noise_levels": [0.1]}
     got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
-    assert len(got["rows"]) == len(rows)  # breakout seed 0 at 10%: one row for one
-    assert [x["learner"] for x in got["rows"] if (x["game"], x["seed"], x["noise"])
-            == ("breakout", 0, 0.1)] == ["edsm_noisy"]
+    assert len(got["rows"]) == len(rows) + 1  # breakout seed 0 at 10%: MDL's replaced
+    mine = [x for x in got["rows"] if (x["game"], x["seed"], x["noise"]) == ("breakout", 0, 0.1)]
+    assert sorted(x["learner"] for x in mine) == sorted(["edsm_noisy", common.NOISY_LEARNER])
+    assert [x["equivalent_until_accept"] for x in mine if x["learner"] != "edsm_noisy"] == [False]
     assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
                 == ("breakout", 0, 0.2)]) == 2
     assert got["noise_levels"] == [0.0, 0.1, 0.2]
     assert sum(t["runs"] for t in got["stability"]) == len(got["rows"])
+
+
+def test_noisy_learning_marks_dfas_equivalent_on_the_feasible_words():
+    """A DFA equivalent only on the words the env can produce gets its mark and its count,
+    and ``judge`` finds it so for a DFA that differs on a column emptied twice."""
+    from benchmarks.noisy_learning import _cell, _feasible_lines, judge
+    from rbil_jax.automata.dfa import DFA
+    from rbil_jax.bolt import feasible_words
+    from rbil_jax.envs.base import make
+    from rbil_jax.envs.breakout import TASKS
+
+    env, _ = make("breakout-bullets")
+    true = TASKS["left_to_right"].dfa()
+    # "c0, then c1, then c2, whatever else happens": differs from the task only on words
+    # with a column emptied twice (or two columns on one step)
+    loose = DFA.create([[0, 1, 0, 1, 0, 1, 0, 1], [1, 1, 2, 2, 1, 1, 2, 2],
+                        [2, 2, 2, 2, 3, 3, 3, 3], [3] * 8], [False, False, False, True], 0,
+                       true.fluents)
+    f = feasible_words(env, true.fluents)
+    j = judge(loose, true, {1, 2, 4}, f)
+    assert j["equivalent_until_accept"] is False and j["equivalent_feasible_until_accept"]
+    assert judge(loose, true, {1, 2, 4})["equivalent_feasible_until_accept"] is None
+    row = _noisy_row("breakout", 0, 0.1, "rpni", False) | {"states": 4, **j}
+    assert _cell(row) == "4 ✗ (✓ on feasible words)"
+    lines = _feasible_lines([row, row | {"noise": 0.2, "equivalent_feasible_until_accept": False}])
+    assert lines and "rpni 1/1 sets at <= 10%, 0/1 sets at 20%" in lines[0]
+    same = row | {"equivalent_feasible_until_accept": False}  # no set where it differs
+    assert _feasible_lines([same]) == []
+
+
+def test_noisy_learning_tables_take_sets_that_only_some_learners_ran():
+    from benchmarks.noisy_learning import _main_table
+
+    rows = [_noisy_row("minecraft", 2, 0.0, "lstar (vote)", True) | {
+        "states": 6, "n_traces": 10, "n_conflicting": 0},
+        _noisy_row("sapientino", 0, 0.0, "maxsat (MDL)", False) | {
+        "states": 5, "n_traces": 20, "n_conflicting": 0}]
+    table = _main_table(rows)
+    assert "| minecraft | 2 | 0% | 10 | 0 | 6 ✓ | — |" in table
+    assert "| sapientino | 0 | 0% | 20 | 0 | — | 5 ✗ |" in table
 
 
 def test_noisy_cache_round_trips_the_episodes():
@@ -914,3 +956,27 @@ def test_every_task_goal_needs_each_task_of_each_game_at_its_learner_goal():
     assert common._goal_every_task(ok)["met"] is True
     g = common._goal_every_task([r for r in rows if r["task"] != "get_gem"])
     assert g["met"] is None and "not measured: minecraft/get_gem" in g["figure"]
+
+
+def test_presets_rerun_of_one_env_reruns_its_ablation_and_keeps_the_others(monkeypatch):
+    from benchmarks import presets
+
+    calls = []
+
+    def fake(env_name, over, smoke):
+        calls.append((env_name, tuple(sorted(over))))
+        return {"env": env_name, "new": True, "success_sampled": 1.0, "wall_s": 1.0}
+
+    monkeypatch.setattr(presets, "run_one", fake)
+    old = {"presets": [{"env": e, "new": False} for e in presets.ENVS],
+           "ablation": [{"env": e, "label": lab, "new": False}
+                        for e in presets.ABLATED for lab in presets.ABLATION]}
+    got = presets.run(False, False, ["sapientino-diff"], old)
+    assert [c[0] for c in calls] == ["sapientino-diff"] * (1 + len(presets.ABLATION))
+    assert [(r["env"], r["new"]) for r in got["presets"]] == [
+        (e, e == "sapientino-diff") for e in presets.ENVS]
+    assert [(r["env"], r["new"]) for r in got["ablation"]] == (
+        [("sapientino-diff", True)] * 3 + [("minecraft-diff", False)] * 3)
+    calls.clear()
+    got = presets.run(False, False, ["breakout-ball"], old)  # no ablation of its own
+    assert calls == [("breakout-ball", ())] and got["ablation"] == old["ablation"]
