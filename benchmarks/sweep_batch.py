@@ -88,9 +88,9 @@ def markdown(r: dict[str, Any]) -> str:
         + "; ".join(f"round {x['round']}: " + ", ".join(
             f"{b['role']}s of seeds {b['seeds'][0]}-{b['seeds'][-1]} "
             f"{b['wall_s']:.0f} s" for b in x["batched"]["batches"]) for x in r["rounds"])
-        + ". The rest of each cell (verdicts, traces, DFA learning) runs cell by cell either "
-        "way, and a batch runs until its last seed stops (stopped seeds are frozen, not "
-        "dropped).",
+        + ". The rest of each cell (verdicts, traces, DFA learning, probe rounds) runs cell by "
+        "cell either way, and a batch runs until its last seed stops (stopped seeds are frozen, "
+        "not dropped).",
     ])
 
 
