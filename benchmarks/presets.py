@@ -10,8 +10,8 @@ greedy). Figures: success, env steps, wall time (compile included). The ablation
     python -m benchmarks.presets            # 6 presets + 2 x 3 ablation runs
     python -m benchmarks.presets --quick    # the sapientino-diff preset only
     python -m benchmarks.presets --smoke    # tiny budgets (plumbing only)
-    python -m benchmarks.presets --merge --envs breakout-ball   # rerun one preset, keep the
-                                            # stored rows (and ablation) of the others
+    python -m benchmarks.presets --merge --envs breakout-ball   # rerun one preset (and its
+                                            # ablation runs), keep the stored rows of the others
 
 Each row records when it was measured (``measured``), so merged results stay traceable.
 """
@@ -30,6 +30,7 @@ ENVS = {  # env -> game
     "minecraft-teleport": "minecraft", "minecraft-diff": "minecraft",
     "breakout-bullets": "breakout", "breakout-ball": "breakout",
 }
+ABLATED = ["sapientino-diff", "minecraft-diff"]  # the presets with ablation runs
 ABLATION = {  # label -> PPOConfig overrides on the variant-B preset
     "shared head, no uniform term": {"network": {"dfa_heads": False}, "uniform_coef": 0.0},
     "per-state heads only": {"uniform_coef": 0.0},
@@ -57,15 +58,17 @@ def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
         "stop_reason": trained.stop_reason, "wall_s": wall, "episodes": n,
         "success_greedy": ev["success_rate_greedy"], "success_sampled": ev["success_rate"],
         "mean_steps_to_success": ev["mean_steps_to_success"], "measured": machine_info()["date"],
+        "cpu": machine_info()["cpu"],
     }
 
 
 def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
         previous: dict | None = None) -> dict:
-    """``envs``: the presets to run (default all; with it, no ablation is run);
-    ``previous``: a stored result whose preset rows not rerun, and ablation, are kept."""
+    """``envs``: the presets to run (default all), each with its ablation runs (where it has
+    them); ``previous``: a stored result whose preset and ablation rows not rerun are kept."""
     rows, ablation = [], []
     only = envs
+    ablated = [e for e in ABLATED if not only or e in only] if not quick else []
     envs = envs or (["sapientino-diff"] if quick else list(ENVS))
     for env_name in envs:
         print(f"== preset {env_name}", flush=True)
@@ -76,15 +79,20 @@ def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
         fresh = {r["env"]: r for r in rows}
         stored = {r["env"]: r for r in previous.get("presets", [])}
         rows = [fresh.get(e) or stored[e] for e in ENVS if e in fresh or e in stored]
-        if only:
-            ablation = list(previous.get("ablation", []))
-    if not quick and not only:
-        for env_name in ("sapientino-diff", "minecraft-diff"):
-            for label, over in ABLATION.items():
-                print(f"== ablation {env_name}: {label}", flush=True)
-                ablation.append({"label": label, **run_one(env_name, over, smoke)})
-                print(f"   sampled {ablation[-1]['success_sampled']:.3f}", flush=True)
+        ablation = [r for r in previous.get("ablation", []) if r["env"] not in ablated]
+    for env_name in ablated:
+        for label, over in ABLATION.items():
+            print(f"== ablation {env_name}: {label}", flush=True)
+            ablation.append({"label": label, **run_one(env_name, over, smoke)})
+            print(f"   sampled {ablation[-1]['success_sampled']:.3f}", flush=True)
+    ablation.sort(key=lambda r: ABLATED.index(r["env"]))
     return {"quick": quick, "smoke": smoke, "presets": rows, "ablation": ablation}
+
+
+def _when(row: dict) -> str:
+    """When (and on which CPU, for rows that recorded it) a row was measured."""
+    cpu = row.get("cpu")
+    return f"{row.get('measured', '?')}" + (f" ({cpu})" if cpu else " (CPU not recorded)")
 
 
 def markdown(result: dict) -> str:
@@ -101,16 +109,17 @@ def markdown(result: dict) -> str:
         "on the TRUE DFA (progress shaping, goal reward 30, terminate on acceptance); success "
         "judged by the true DFA on the episodes counted in the JSON (1000), sampled (the goal's "
         "figure) and greedy policy. Wall time includes compilation. Measured: "
-        + "; ".join(f"{r['env']} {r.get('measured', '?')}" for r in result["presets"]) + ".",
+        + "; ".join(f"{r['env']} {_when(r)}" for r in result["presets"]) + ".",
     ]
     if result["ablation"]:
         arows = [[r["env"], r["label"], r["dfa_heads"], r["uniform_coef"],
-                  f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}"]
+                  f"{r['success_sampled']:.3f}", f"{r['success_greedy']:.3f}",
+                  _when(r)]
                  for r in result["ablation"]]
         out += ["", "Variant-B ablation (the preset with one option off; the preset row above "
                 "has both on):", "",
                 md_table(["env", "run", "dfa_heads", "uniform_coef", "success (sampled)",
-                          "success (greedy)"], arows)]
+                          "success (greedy)", "measured"], arows)]
     return "\n".join(out)
 
 
