@@ -157,12 +157,9 @@ def feasible_words(env: Any, fluents: Sequence[str]) -> DFA | None:
     dead = seen
     table = np.full((seen + 1, 1 << k), dead, np.int64)
     for q in range(seen):
-        for s in range(1 << k):
-            if exclusive and s & (s - 1):
-                continue
-            if once and q & s:
-                continue
-            table[q, s] = q | s if once else q
+        for s in feasible_symbols(env, k) or range(1 << k):
+            if not (once and q & s):
+                table[q, s] = q | s if once else q
     return DFA.create(table, [True] * seen + [False], 0, fluents)
 
 

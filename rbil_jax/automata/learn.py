@@ -277,8 +277,7 @@ def _check_learn_args(
     _check_choice("unseen", unseen, UNSEEN)
     check_options(algorithm, oracle, passive, options)
     teacher = oracle if algorithm == "lstar" and not isinstance(oracle, str) else None
-    tolerant = algorithm in NOISY or (algorithm == "lstar" and oracle == "vote")
-    if not tolerant and traces.conflicting():
+    if not tolerates_conflicts(algorithm, oracle) and traces.conflicting():
         w = traces.conflicting()[0]
         raise ValueError(
             f"trace {_names(w, traces.fluents)} is labelled both positive and negative "
@@ -286,6 +285,12 @@ def _check_learn_args(
             f"exactly; use a noise-tolerant learner: {list(NOISY)} (or lstar, oracle 'vote')"
         )
     return teacher
+
+
+def tolerates_conflicts(algorithm: str, oracle: Any = None) -> bool:
+    """Whether :func:`learn_dfa` with ``algorithm`` (and ``oracle``) takes conflicting labels:
+    the noise-tolerant learners (:data:`NOISY`) and L* with the vote oracle."""
+    return algorithm in NOISY or (algorithm == "lstar" and oracle == "vote")
 
 
 def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, Any]) -> None:

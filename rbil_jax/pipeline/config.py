@@ -12,7 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.learn import ALGORITHMS, NOISY, ORACLES, PASSIVE, check_options
+from rbil_jax.automata.learn import (
+    ALGORITHMS,
+    NOISY,
+    ORACLES,
+    PASSIVE,
+    check_options,
+    tolerates_conflicts,
+)
 from rbil_jax.bolt import SHAPING_MODES
 from rbil_jax.envs.base import LOGICS, Task
 from rbil_jax.learners.ppo import PPOConfig
@@ -201,8 +208,8 @@ class ImitationConfig:
                 raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
                                  f"{getattr(self, name)}")
         check_options(self.algorithm, self.oracle, self.passive, self.dfa_options)
-        tolerant = self.algorithm in NOISY or (self.algorithm, self.oracle) == ("lstar", "vote")
-        if (self.label_noise or self.fluent_noise) and not tolerant:
+        if (self.label_noise or self.fluent_noise) and not tolerates_conflicts(self.algorithm,
+                                                                              self.oracle):
             raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
                              f"noise-tolerant algorithm ({', '.join(NOISY)}, or lstar with "
                              f"oracle 'vote'), not {self.algorithm!r}")

@@ -500,11 +500,11 @@ def label_noise_share(traces: TraceSet, dfa: DFA) -> float:
     the rate at which label noise alone makes a probe episode a false accept."""
     from rbil_jax.automata.dfa import accepts_symbols
 
-    ts = traces.reordered(dfa.fluents)
-    d = dfa.numpy()
-    neg = int(accepts_symbols(d, list(ts.negative)).sum()) if ts.negative else 0
-    pos = int(accepts_symbols(d, list(ts.positive)).sum()) if ts.positive else 0
-    return neg / (neg + pos) if neg + pos else 0.0
+    words, counts = traces.reordered(dfa.fluents).words_and_counts()  # each distinct trace once
+    if not words:
+        return 0.0
+    pos, neg = counts[accepts_symbols(dfa.numpy(), words)].sum(axis=0)
+    return float(neg / (neg + pos)) if neg + pos else 0.0
 
 
 def greedy_episode(trained: Trained, key: jax.Array) -> list[str]:
