@@ -456,6 +456,15 @@ def merge_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
     print(markdown(result))
 
 
+def refinement_figures(ref: dict[str, Any]) -> dict[str, Any]:
+    """A report's ``refinement`` entry in figures: probe rounds run, rounds that relearned the
+    DFA, the probe agents' env steps and their learner."""
+    rounds = ref["rounds"]
+    return {"rounds": len(rounds), "refined": sum(bool(x["refine"]) for x in rounds),
+            "probe_env_steps": sum(int(x["agent_env_steps"]) for x in rounds),
+            "algo": ref["algo"]}
+
+
 def word(w: Any) -> str:
     """A trace for a table: ``[["a", "b"], [], ["c"]]`` -> ``"a&b; ∅; c"`` (each step's true
     fluents joined by ``&``; ``∅`` an empty step); ``[]`` -> ``"ε (the empty trace)"``;

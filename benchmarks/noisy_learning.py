@@ -53,6 +53,7 @@ from benchmarks.common import (
     bench_parser,
     md_table,
     pretty_command,
+    refinement_figures,
     results_dir,
     stored_result,
     word,
@@ -234,15 +235,14 @@ def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1,
     _, _, _, sets = trace_sets(entry, quick, [p])
     t0 = time.perf_counter()
     rep = imitate(cfg, traces=sets[0][1], artifacts=False).data
-    d, le = rep["dfa"], rep["learner"]
+    d, le, ref = rep["dfa"], rep["learner"], refinement_figures(rep["refinement"])
     return {"game": entry["game"], "task": entry["task"], "seed": entry["seed"], "noise": p,
             "learner": label, "dfa_options": opts, "states": d["n_states"],
             "equivalent_until_accept": d["equivalent_until_accept"],
             "learner_success": le["success_rate"],
             "learner_success_learned_dfa": le["evaluation"].get("success_rate_learned_dfa"),
             "learner_env_steps": le["env_steps"],
-            "probe_rounds": len(rep["refinement"]["rounds"]),
-            "probe_rounds_relearned": sum(bool(x["refine"]) for x in rep["refinement"]["rounds"]),
+            "probe_rounds": ref["rounds"], "probe_rounds_relearned": ref["refined"],
             "wall_s": time.perf_counter() - t0}
 
 

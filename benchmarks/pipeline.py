@@ -39,6 +39,7 @@ from benchmarks.common import (
     bench_parser,
     md_table,
     pretty_command,
+    refinement_figures,
     word,
     write_result,
 )
@@ -61,15 +62,6 @@ def _same(a, b) -> bool:
     from rbil_jax.automata.dfa import equivalent
 
     return equivalent(a, b)[0]
-
-
-def _refinement(ref: dict) -> dict:
-    """The row's refinement figures: probe rounds run, rounds that relearned the DFA, and the
-    probe agents' env steps."""
-    rounds = ref["rounds"]
-    return {"rounds": len(rounds), "refined": sum(bool(x["refine"]) for x in rounds),
-            "probe_env_steps": sum(int(x["agent_env_steps"]) for x in rounds),
-            "algo": ref["algo"]}
 
 
 def _refined_cell(r: dict) -> str:
@@ -104,7 +96,7 @@ def run_game(game: str, task: str | None, quick: bool, smoke: bool, table: bool)
                         "learner": d["learner"]["stop_reason"]},
         "traces": {k: d["traces"][k] for k in ("n_positive", "n_negative", "n_unique_positive",
                                               "n_unique_negative")},
-        "refinement": _refinement(d["refinement"]),
+        "refinement": refinement_figures(d["refinement"]),
     }
     if not table:
         return out
