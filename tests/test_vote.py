@@ -11,7 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rbil_jax.automata.dfa import accepts_symbols, equivalent, minimize, random_dfa
-from rbil_jax.automata.learn import learn_dfa
+from rbil_jax.automata.learn import (
+    ALGORITHMS,
+    ORACLES,
+    learn_dfa,
+    noise_tolerant,
+    tolerates_conflicts,
+)
 from rbil_jax.automata.traces import TraceSet, flip_labels
 
 AB = ("a", "b")
@@ -80,6 +86,27 @@ def test_vote_options_need_the_vote_oracle():
         learn_dfa(ts, "lstar", oracle="closed", noise=0.1)
     with pytest.raises(ValueError, match="labelled both positive and negative"):
         learn_dfa(from_counts({(1,): (2, 1)}), "lstar", oracle="closed")
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("oracle", ORACLES)
+def test_the_noise_tolerant_form_learns_from_conflicting_labels(algorithm, oracle):
+    """Every learner's form takes the conflicting set its exact form refuses: L* votes, an
+    exact passive learner becomes MaxSAT, a tolerant learner stays itself."""
+    alg, orc = noise_tolerant(algorithm, oracle)
+    assert tolerates_conflicts(alg, orc)
+    if tolerates_conflicts(algorithm, oracle):
+        assert (alg, orc) == (algorithm, oracle)
+    else:
+        assert (alg, orc) == (("lstar", "vote") if algorithm == "lstar" else ("maxsat", oracle))
+    ts = from_counts({(1,): (5, 1), (2,): (0, 4), (1, 2): (1, 3)})
+    dfa = learn_dfa(ts, alg, oracle=orc)
+    assert accepts_symbols(dfa, [(1,), (2,), (1, 2)]).tolist() == [True, False, False]
+
+
+def test_noise_tolerant_refuses_an_unknown_learner():
+    with pytest.raises(ValueError, match="unknown algorithm 'dfa-identify'"):
+        noise_tolerant("dfa-identify")
 
 
 def _target_set(seed: int, copies: int) -> tuple:

@@ -293,6 +293,32 @@ def tolerates_conflicts(algorithm: str, oracle: Any = None) -> bool:
     return algorithm in NOISY or (algorithm == "lstar" and oracle == "vote")
 
 
+def noise_tolerant(algorithm: str, oracle: Any = None) -> tuple[str, Any]:
+    """The noise-tolerant form of a learner, for traces with conflicting labels.
+
+    A learner that already takes conflicts is itself; L* (any data oracle) becomes L* with the
+    vote oracle (each distinct trace's voted label, then the closed world); an exact passive
+    learner (``rpni``, ``edsm``, ``sat``) becomes ``"maxsat"``, the exact fit with soft labels
+    (its size by minimum description length unless given a ``noise`` bound).
+
+    Args:
+      algorithm: one of :data:`ALGORITHMS`.
+      oracle: L*'s oracle (ignored by the other learners).
+
+    Returns:
+      ``(algorithm, oracle)``: ``oracle`` is ``"vote"`` for L*, else the one given.
+
+    Raises:
+      ValueError: an unknown ``algorithm``.
+    """
+    _check_choice("algorithm", algorithm, ALGORITHMS)
+    if tolerates_conflicts(algorithm, oracle):
+        return algorithm, oracle
+    if algorithm == "lstar":
+        return "lstar", "vote"
+    return "maxsat", oracle
+
+
 def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, Any]) -> None:
     """Check :func:`learn_dfa`'s ``algorithm``, ``oracle``, ``passive`` and ``**options``
     (names, and the values of the noise-tolerant learners' and the vote oracle's options)

@@ -18,6 +18,7 @@ from rbil_jax.automata.learn import (
     ORACLES,
     PASSIVE,
     check_options,
+    noise_tolerant,
     tolerates_conflicts,
 )
 from rbil_jax.bolt import SHAPING_MODES
@@ -210,9 +211,12 @@ class ImitationConfig:
         check_options(self.algorithm, self.oracle, self.passive, self.dfa_options)
         if (self.label_noise or self.fluent_noise) and not tolerates_conflicts(self.algorithm,
                                                                               self.oracle):
+            alg, oracle = noise_tolerant(self.algorithm, self.oracle)
+            form = f"--algorithm {alg}" + (f" --oracle {oracle}" if alg == "lstar" else "")
             raise ValueError(f"label_noise / fluent_noise make conflicting traces: learn with a "
                              f"noise-tolerant algorithm ({', '.join(NOISY)}, or lstar with "
-                             f"oracle 'vote'), not {self.algorithm!r}")
+                             f"oracle 'vote'), not {self.algorithm!r}; {self.algorithm!r}'s "
+                             f"noise-tolerant form is {form}")
         if not 0 <= int(self.refine_rounds) <= MAX_REFINE_ROUNDS:
             raise ValueError(f"refine_rounds must be in [0, {MAX_REFINE_ROUNDS}], got "
                              f"{self.refine_rounds}")
