@@ -174,7 +174,8 @@ def markdown(result: dict[str, Any]) -> str:
          "learner by learned DFA", "learned DFA states; equivalent / until accept",
          "env steps expert / learner (stop)", "wall time per stage (s)", "total (s)"], rows))
     for r in result["runs"]:
-        lines.append(f"\n- `{r['game']}` task `{r['task']}` ({r['logic']}): `{r['formula']}`; "
+        lines.append(f"\n- `{r['game']}` task `{r['task']}` (seed {r['seed']}, "
+                     f"{r['logic']}): `{r['formula']}`; "
                      f"DFA learner {r['algorithm']}, traces stopped at `{r['trace_stop']}`, "
                      f"{r['traces']['n_positive']} positive / {r['traces']['n_negative']} "
                      f"negative; command `{r['command']}`, measured {r.get('measured', '?')}.")
