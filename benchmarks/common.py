@@ -560,7 +560,21 @@ CRAFT_SPEEDUP_MIN = 100.0
 NOISY_MAXSAT_TIME_S = 30.0
 NOISY_TIMING_TRACES = 1000  # the traces of that timing
 NOISY_SEEDS = 3  # seeds per game the equivalence goals ask for
-NOISY_LEARNER = "maxsat (MDL)"  # the learner the equivalence goals judge (noise rate unknown)
+#: noisy_learning's labels of its noise-tolerant learners
+NOISY_LABELS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy", "lstar (vote)")
+
+
+def noisy_learner(game: str) -> str:
+    """The noisy_learning label of the learner the equivalence and learner-success goals judge
+    on ``game``: the game's default learner in its noise-tolerant form
+    (:func:`rbil_jax.automata.learn.noise_tolerant`; MaxSAT by MDL, the noise rate unknown)."""
+    from rbil_jax.automata.learn import noise_tolerant
+    from rbil_jax.pipeline.config import LEARNING_DEFAULTS
+    from rbil_jax.pipeline.games import get_game
+
+    d = {**LEARNING_DEFAULTS, **get_game(game).defaults}
+    alg, oracle = noise_tolerant(d["algorithm"], d["oracle"])
+    return {"maxsat": "maxsat (MDL)", "lstar": f"lstar ({oracle})"}.get(alg, alg)
 
 
 def _at_least(limits: dict[str, float]) -> str:
@@ -634,13 +648,14 @@ GOALS: list[tuple[str, str, str]] = [
        f"`rbil run {game}` learner >= {limit:g} success, true DFA (third-party env)")
       for game, limit in THIRD_PARTY_SUCCESS.items()],
     ("noisy_equivalent_10", "noisy_learning",
-     f"label noise <= 10%: {NOISY_LEARNER}'s DFA equivalent to the true one up to the first "
+     "label noise <= 10%: the DFA of each game's default learner in its noise-tolerant form "
+     "(`learn.noise_tolerant`, named per game) equivalent to the true one up to the first "
      f"acceptance, all 3 games x {NOISY_SEEDS} seeds"),
     ("noisy_equivalent_20", "noisy_learning",
-     f"label noise 20%: {NOISY_LEARNER}'s DFA equivalent up to the first acceptance on >= 2 "
-     f"games (every seed of them)"),
+     "label noise 20%: the same DFA equivalent up to the first acceptance on >= 2 games "
+     "(every seed of them)"),
     ("noisy_learner_success", "noisy_learning",
-     "learner on the DFA learned at 10% label noise (maxsat): success by the true DFA "
+     "learner on the DFA learned at 10% label noise (the same learner): success by the true DFA "
      f"{_at_least({g: v[1] for g, v in SUCCESS_GOALS.items()})}"),
     ("noisy_stability", "noisy_learning",
      "bootstrap stability of equivalent learned DFAs > that of non-equivalent ones"),
@@ -1006,26 +1021,36 @@ def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
                        games_needed: int) -> dict[str, Any]:
-    """``games_needed`` games (all, when it is 0) whose every seed's :data:`NOISY_LEARNER`
-    DFA is equivalent up to the first acceptance at every noise level in ``levels``."""
+    """``games_needed`` games (all, when it is 0) whose every seed's DFA of
+    :func:`noisy_learner` is equivalent up to the first acceptance at every noise level in
+    ``levels``; the figure adds, where a game records it, the seeds equivalent on the words
+    its env can produce."""
     rows = [x for x in r.get("rows", []) if x.get("noise") in levels]
     if not rows:
         return goal(gid, "not measured yet", None)
     per_game: dict[str, dict[int, bool]] = {}
+    feasible: dict[str, dict[int, bool]] = {}
     for x in rows:
-        if x["learner"] == NOISY_LEARNER:
-            seeds = per_game.setdefault(x["game"], {})
+        if x["learner"] == noisy_learner(x["game"]):
             ok = x.get("status") == "ok" and bool(x.get("equivalent_until_accept"))
-            seeds[x["seed"]] = seeds.get(x["seed"], True) and ok
-    others = {}
+            for table, y in ((per_game, ok), (feasible, ok or bool(
+                    x.get("equivalent_feasible_until_accept")))):
+                seeds = table.setdefault(x["game"], {})
+                seeds[x["seed"]] = seeds.get(x["seed"], True) and y
+    others: dict[str, tuple[int, int]] = {}
     for x in rows:
-        if x["learner"] != NOISY_LEARNER and x["learner"] in ("maxsat (noise bound)",
-                                                               "edsm_noisy", "lstar (vote)"):
+        if x["learner"] in NOISY_LABELS and x["learner"] != noisy_learner(x["game"]):
             n, k = others.get(x["learner"], (0, 0))
             others[x["learner"]] = (n + 1, k + bool(x.get("equivalent_until_accept")))
     good = [g for g, seeds in per_game.items() if all(seeds.values())]
-    fig = "; ".join(f"{g} {sum(v.values())}/{len(v)} seeds" for g, v in per_game.items())
-    fig += " (" + ", ".join(f"{lab} {k}/{n} sets" for lab, (n, k) in others.items()) + ")"
+    parts = []
+    for g, v in per_game.items():
+        part = f"{g} ({noisy_learner(g)}) {sum(v.values())}/{len(v)} seeds"
+        if feasible[g] != v:
+            part += f", {sum(feasible[g].values())}/{len(v)} on the words its env can produce"
+        parts.append(part)
+    fig = "; ".join(parts) + " (other learners: " + ", ".join(
+        f"{lab} {k}/{n} sets" for lab, (n, k) in others.items()) + ")"
     complete = len(per_game) == 3 and all(len(v) >= NOISY_SEEDS for v in per_game.values())
     need = games_needed or 3
     failed = len(per_game) - len(good)  # games with a failing seed: final
@@ -1041,9 +1066,10 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
            _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
     ls = {x["game"]: x for x in r.get("learner_success") or []
-          if x.get("learner", NOISY_LEARNER) == NOISY_LEARNER}
+          if x.get("learner", "maxsat (MDL)") == noisy_learner(x["game"])}
     ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
-    fig = ", ".join(f"{g} {x['learner_success']:.3f} (seed {x['seed']})" for g, x in ls.items())
+    fig = ", ".join(f"{g} {x['learner_success']:.3f} ({noisy_learner(g)}, seed {x['seed']})"
+                    for g, x in ls.items())
     missing = [g for g in SUCCESS_GOALS if g not in ls]
     out.append(goal("noisy_learner_success",
                     (fig or "not measured yet") + " (one seed each)"

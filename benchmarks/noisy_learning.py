@@ -25,9 +25,10 @@ stability of the equivalent and the non-equivalent DFAs.
 
 The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the whole episodes
 (no prefixes) of the first 1000 expert episodes of seed 0, 10% label noise. With
-``--learner-success``, ``rbil_jax.imitate`` trains the learner on the DFA MaxSAT learns from the
-10%-noise traces of seed 0 (each game, one seed), judged by the true DFA
-(``--success-learner LABEL``: another noise-tolerant learner's DFA).
+``--learner-success``, ``rbil_jax.imitate`` trains the learner on the DFA learned from the
+10%-noise traces of seed 0 (each game, one seed), judged by the true DFA: the DFA of the game's
+default learner in its noise-tolerant form (:func:`benchmarks.common.noisy_learner`, which the
+equivalence goals judge too; ``--success-learner LABEL``: another noise-tolerant learner's).
 
     python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
     python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
@@ -48,10 +49,12 @@ from typing import Any
 from benchmarks import noisy_cache
 from benchmarks.common import (
     LSTAR_MAX_STATES,
+    NOISY_LABELS,
     NOISY_TIMING_TRACES,
     REDACTED,
     bench_parser,
     md_table,
+    noisy_learner,
     pretty_command,
     refinement_figures,
     results_dir,
@@ -68,8 +71,8 @@ MAXSAT_BUDGET_S = 30.0  # maxsat's search (returns its best DFA so far after it)
 SAT_MAX_STATES = 30  # the exact SAT learner gives up beyond
 CONFIDENCE = {"folds": 3, "resamples": 5}  # as the pipeline's report
 TIMING_REPEATS = 3
-SUCCESS_LEARNER = "maxsat (MDL)"  # the DFA learner of --learner-success (by default)
-NOISY_LEARNERS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy", "lstar (vote)")
+SUCCESS_LEARNER = "maxsat (MDL)"  # the DFA learner of a learner-success row that names none
+NOISY_LEARNERS = NOISY_LABELS
 
 
 def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
@@ -219,12 +222,14 @@ def timing(entry: dict[str, Any], repeats: int = TIMING_REPEATS) -> dict[str, An
 
 
 def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1,
-                    label: str = SUCCESS_LEARNER) -> dict[str, Any]:
+                    label: str | None = None) -> dict[str, Any]:
     """``rbil_jax.imitate`` on the cached traces of ``entry`` with ``label_noise = p`` and the
     DFA learner ``label`` (of :func:`learners`, with its options but L*'s state cap, through
-    ``dfa_options``): the learner trained on the learned DFA, judged by the true DFA."""
+    ``dfa_options``; default: the game's, :func:`benchmarks.common.noisy_learner`): the learner
+    trained on the learned DFA, judged by the true DFA."""
     from rbil_jax.pipeline.run import imitate
 
+    label = label or noisy_learner(entry["game"])
     spec = noisy_cache.config(entry["game"], entry["seed"], quick)
     _, alg, opts = next(x for x in learners(spec, p) if x[0] == label)
     opts = {k: v for k, v in opts.items() if k != "max_states"}
@@ -275,7 +280,7 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
         seeds: list[int] | None = None, cache: Path | None = None, success: bool = False,
         timing_on: bool = True, sets_on: bool = True,
         noise: list[float] | None = None, only: list[str] | None = None,
-        success_learner: str = SUCCESS_LEARNER) -> dict[str, Any]:
+        success_learner: str | None = None) -> dict[str, Any]:
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
     on the first seed of each game."""
@@ -476,12 +481,13 @@ def markdown(r: dict[str, Any]) -> str:
                              _fmt(x["learner_success_learned_dfa"], ".3f"),
                              f"{x['learner_env_steps']:,}", _probe_cell(x),
                              f"{x['wall_s']:.0f}"] for x in ls])]
-    cex = [x for x in rows if x["learner"] == "maxsat (MDL)" and x["status"] == "ok"
+    cex = [x for x in rows if x["learner"] == noisy_learner(x["game"]) and x["status"] == "ok"
            and not x["equivalent_until_accept"]]
     if cex:
-        lines += ["", "Shortest words where maxsat (MDL)'s non-equivalent DFAs differ from the "
-                  "true one (up to acceptance):", ""]
-        lines += [f"- {x['game']} seed {x['seed']}, {100 * x['noise']:.0f}%: "
+        lines += ["", "Shortest words where the goals' learner's (each game's default learner "
+                  "in its noise-tolerant form) non-equivalent DFAs differ from the true one (up "
+                  "to acceptance):", ""]
+        lines += [f"- {x['game']} ({x['learner']}) seed {x['seed']}, {100 * x['noise']:.0f}%: "
                   f"{word(x['counterexample_until_accept'])}" for x in cex]
     return "\n".join(lines)
 
@@ -538,8 +544,9 @@ def main() -> None:
                    help="keep the stored rows of the (game, seed) pairs not rerun")
     p.add_argument("--learner-success", action="store_true",
                    help="also train the learner on MaxSAT's DFA at 10%% noise (first seed)")
-    p.add_argument("--success-learner", default=SUCCESS_LEARNER, metavar="LABEL",
-                   help=f"the DFA learner of --learner-success (default {SUCCESS_LEARNER!r})")
+    p.add_argument("--success-learner", default=None, metavar="LABEL",
+                   help="the DFA learner of --learner-success (default: the game's default "
+                        "learner in its noise-tolerant form)")
     p.add_argument("--no-timing", action="store_true", help="skip the timing run")
     p.add_argument("--no-sets", action="store_true",
                    help="skip the learners on the noisy sets (timing / learner success only)")
@@ -555,7 +562,7 @@ def main() -> None:
     known = {*NOISY_LEARNERS, "rpni", "edsm", "sat", *(f"lstar ({o})" for o in ORACLES)}
     if a.learners and set(a.learners) - known:
         p.error(f"unknown --learners {sorted(set(a.learners) - known)}; valid: {sorted(known)}")
-    if a.success_learner not in NOISY_LEARNERS:
+    if a.success_learner is not None and a.success_learner not in NOISY_LEARNERS:
         p.error(f"--success-learner must be one of {list(NOISY_LEARNERS)}")
     if a.combine:
         result = stored_result(NAME, a.smoke)

@@ -747,11 +747,32 @@ def _noisy_row(game, seed, noise, learner, eq, stability=None):
             "equivalent_until_accept": eq, "confidence": conf}
 
 
-def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
+def test_noisy_learning_goals_judge_each_games_noise_tolerant_default():
+    assert common.noisy_learner("sapientino") == "lstar (vote)"  # L*, closed oracle
+    assert common.noisy_learner("minecraft") == "maxsat (MDL)"  # rpni
+    assert common.noisy_learner("breakout") == "maxsat (MDL)"
+    games = ("sapientino", "minecraft", "breakout")
+    rows = [_noisy_row(g, s, p, common.noisy_learner(g), True)
+            for g in games for s in range(3) for p in (0.0, 0.05, 0.1)]
+    # another learner's failures do not count against the game; its own do
+    rows += [_noisy_row("sapientino", s, 0.1, "maxsat (MDL)", False) for s in range(3)]
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": rows})}
+    assert by["noisy_equivalent_10"]["met"] is True
+    assert "sapientino (lstar (vote)) 3/3 seeds" in by["noisy_equivalent_10"]["figure"]
+    assert "maxsat (MDL) 0/3 sets" in by["noisy_equivalent_10"]["figure"]
+    # a DFA equivalent only on the feasible words is counted apart, and does not pass
+    rows[-4] |= {"equivalent_until_accept": False, "equivalent_feasible_until_accept": True}
+    by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": rows})}
+    assert rows[-4]["game"] == "breakout" and by["noisy_equivalent_10"]["met"] is False
+    assert ("breakout (maxsat (MDL)) 2/3 seeds, 3/3 on the words its env can produce"
+            in by["noisy_equivalent_10"]["figure"])
+
+
+def test_noisy_learning_goals_need_every_seed():
     from benchmarks.noisy_learning import merge, stability_table
 
     games = ("sapientino", "minecraft", "breakout")
-    rows = [_noisy_row(g, s, p, common.NOISY_LEARNER, True, 1.0)
+    rows = [_noisy_row(g, s, p, common.noisy_learner(g), True, 1.0)
             for g in games for s in range(3) for p in (0.0, 0.05, 0.1, 0.2)]
     rows.append(_noisy_row("breakout", 0, 0.2, "edsm_noisy", False, 0.4))
     r = {"rows": rows, "stability": stability_table(rows), "timing": None,
@@ -761,8 +782,8 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     assert by["noisy_stability"]["met"] is True and "1.00" in by["noisy_stability"]["figure"]
     assert by["noisy_maxsat_time"]["met"] is None
     assert by["noisy_learner_success"]["met"] is None
-    ls = [{"game": "sapientino", "seed": 0, "learner_success": 0.99},
-          {"game": "breakout", "seed": 0, "learner_success": 0.5}]
+    ls = [{"game": "sapientino", "seed": 0, "learner": "lstar (vote)", "learner_success": 0.99},
+          {"game": "breakout", "seed": 0, "learner_success": 0.5}]  # no learner: maxsat (MDL)
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls})}
     assert got["noisy_learner_success"]["met"] is False  # breakout below 0.9: final
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
@@ -774,7 +795,7 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     by = {g["id"]: g for g in common.goals_for("noisy_learning", r)}
     assert by["noisy_equivalent_10"]["met"] is False
     assert by["noisy_equivalent_20"]["met"] is True
-    assert "sapientino 2/3 seeds" in by["noisy_equivalent_10"]["figure"]
+    assert "sapientino (lstar (vote)) 2/3 seeds" in by["noisy_equivalent_10"]["figure"]
     # fewer seeds than asked: no claim of success
     one = {"rows": [x for x in rows if x["seed"] == 0 and x["game"] != "sapientino"]}
     by = {g["id"]: g for g in common.goals_for("noisy_learning", one)}
@@ -789,12 +810,13 @@ def test_noisy_learning_goals_need_every_seed_and_judge_the_mdl_learner():
     # merging replaces the rows of the (game, seed, noise, learner) run again, keeps the
     # others (another learner's row of the same set among them) and recomputes the stability
     new = {"rows": [_noisy_row("breakout", 0, 0.1, "edsm_noisy", True, 0.2),
-                    _noisy_row("breakout", 0, 0.1, common.NOISY_LEARNER, False, 0.3)],
+                    _noisy_row("breakout", 0, 0.1, common.noisy_learner("breakout"), False,
+                               0.3)],
            "trace_sets": [], "learner_success": [], "timing": None, "noise_levels": [0.1]}
     got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
     assert len(got["rows"]) == len(rows) + 1  # breakout seed 0 at 10%: MDL's replaced
     mine = [x for x in got["rows"] if (x["game"], x["seed"], x["noise"]) == ("breakout", 0, 0.1)]
-    assert sorted(x["learner"] for x in mine) == sorted(["edsm_noisy", common.NOISY_LEARNER])
+    assert sorted(x["learner"] for x in mine) == ["edsm_noisy", "maxsat (MDL)"]
     assert [x["equivalent_until_accept"] for x in mine if x["learner"] != "edsm_noisy"] == [False]
     assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
                 == ("breakout", 0, 0.2)]) == 2
