@@ -251,7 +251,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         dfa, info = learn_dfa(traces, algorithm=args.algorithm, return_info=True, **opts)
         conf = None if args.no_confidence else dfa_confidence(
             traces, args.algorithm, seed=args.seed, folds=args.folds,
-            resamples=args.resamples, **opts)
+            resamples=args.resamples, until_accept=args.until_accept, **opts)
     except ValueError as e:
         raise UsageError(str(e)) from e
     _print_dfa(dfa)
@@ -272,7 +272,8 @@ def _print_confidence(conf: dict, fluents: Sequence[str]) -> None:
     print(f"confidence ({conf['algorithm']}, seed {conf['seed']}): cross-validated accuracy "
           f"{'-' if cv is None else f'{cv:.3f}'}, {conf['n_overruled']} of "
           f"{conf['n_traces']} traces overruled, bootstrap stability "
-          f"{'-' if stab is None else f'{stab:.2f}'} ({conf['n_distinct_dfas']} distinct DFAs)")
+          f"{'-' if stab is None else f'{stab:.2f}'} ({conf['n_distinct_dfas']} distinct DFAs"
+          + (", up to the first acceptance)" if conf.get("until_accept") else ")"))
     for d in conf["disagreements"]:
         word = ", ".join("+".join(step) or "{}" for step in d["trace"])
         print(f"  resampled DFAs disagree on [{word}]: the learned DFA says "
@@ -435,6 +436,9 @@ def _add_learn(sub: Any) -> None:
                     help="bootstrap resamples for the stability (default 10)")
     le.add_argument("--no-confidence", action="store_true",
                     help="skip the confidence figures (cross-validation, bootstrap)")
+    le.add_argument("--until-accept", action="store_true",
+                    help="compare the resampled DFAs up to their first acceptance (traces that "
+                    "stop there, as `rbil run` collects them by default)")
     le.set_defaults(func=cmd_learn)
 
 

@@ -90,6 +90,9 @@ def test_cli_learn_writes_a_dfa(tmp_path, capsys, monkeypatch):
     assert code == 0
     dfa = DFA.from_json("d.json")
     assert dfa.accepts([{"a"}, {"b"}]) and not dfa.accepts([{"b"}])
+    assert "distinct DFAs)" in out.out and "up to the first acceptance" not in out.out
+    code, out = run_cli(["learn", "t.json", "--until-accept", "--folds", "2"], capsys)
+    assert code == 0 and "distinct DFAs, up to the first acceptance)" in out.out
 
 
 def test_cli_learn_passes_the_learners_options(tmp_path, capsys, monkeypatch):

@@ -86,3 +86,38 @@ def test_bad_arguments(kwargs, match):
         dfa_confidence(ts, **{"algorithm": "rpni", **kwargs})
     with pytest.raises(ValueError, match="TraceSet"):
         dfa_confidence([[1]])
+
+
+def test_until_accept_counts_dfas_that_differ_only_after_acceptance_as_the_same(monkeypatch):
+    """Traces stopped at their first acceptance say nothing after it: resampled DFAs that
+    differ from the reference only there are stable up to acceptance, not as whole DFAs."""
+    import rbil_jax.automata.confidence as conf
+    from rbil_jax.automata.dfa import DFA
+
+    # "F a": the reference stays accepting after an a; the other rejects after "a, a"
+    ref = DFA.create([[0, 1, 0, 1], [1, 1, 1, 1]], [False, True], 0, AB)
+    other = DFA.create([[0, 1, 0, 1], [1, 2, 1, 2], [2, 2, 2, 2]], [False, True, False], 0, AB)
+
+    def fake(traces, algorithm, return_info=False, **options):
+        return (ref, {}) if return_info else other
+
+    monkeypatch.setattr(conf, "learn_dfa", fake)
+    ts = TraceSet(AB, [(1,), (2, 1)], [(), (2,), (2, 2)])
+    whole = dfa_confidence(ts, "rpni", seed=0, folds=2, resamples=3)
+    until = dfa_confidence(ts, "rpni", seed=0, folds=2, resamples=3, until_accept=True)
+    assert whole["stability"] == 0.0 and whole["disagreements"][0]["trace"] == [["a"], ["a"]]
+    assert until["stability"] == 1.0 and until["disagreements"] == []
+    assert (whole["until_accept"], until["until_accept"]) == (False, True)
+    with pytest.raises(ValueError, match="until_accept must be a bool"):
+        dfa_confidence(ts, "rpni", until_accept="yes")
+
+
+def test_the_pipelines_report_compares_up_to_the_first_acceptance():
+    from rbil_jax.pipeline import stages
+    from rbil_jax.pipeline.config import ImitationConfig
+
+    target = minimize(random_dfa(np.random.default_rng(1), 3, AB))
+    ts = complete(target, 4, copies=30)  # every word in every resample
+    conf = stages.confidence(ImitationConfig(game="minecraft", quick=True), ts)
+    assert conf["until_accept"] is True and conf["algorithm"] == "rpni"
+    assert conf["stability"] == 1.0

@@ -13,6 +13,11 @@
   with the reference's verdict and the share of resampled DFAs that accept: where to collect
   more data.
 
+With ``until_accept=True`` the DFAs are compared as a bolt that ends the episode at the first
+acceptance sees them (:func:`~rbil_jax.automata.dfa.stop_at_accept`): traces that stop at
+their first acceptance say nothing about what follows it, so resampled DFAs that differ only
+there count as the same.
+
 Deterministic for a seed (the learner itself must be: no ``time_limit``).
 """
 
@@ -24,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import DFA, accepts_symbols, encode_trace, equivalent
+from rbil_jax.automata.dfa import DFA, accepts_symbols, encode_trace, equivalent, stop_at_accept
 from rbil_jax.automata.learn import ALGORITHMS, learn_dfa
 from rbil_jax.automata.traces import TraceSet, Word, _names
 
@@ -108,6 +113,7 @@ def dfa_confidence(
     folds: int = 5,
     resamples: int = 10,
     n_words: int = 10,
+    until_accept: bool = False,
     **options: Any,
 ) -> dict[str, Any]:
     """Confidence figures for ``learn_dfa(traces, algorithm, **options)`` (module docstring).
@@ -119,6 +125,9 @@ def dfa_confidence(
       seed: the folds' and resamples' seed.
       folds: cross-validation folds (>= 2); resamples: bootstrap resamples (>= 1).
       n_words: how many disagreement words to list at most.
+      until_accept: compare the reference and the resampled DFAs up to their first
+        acceptance (stability, ``n_distinct_dfas``, ``disagreements``), as the pipeline judges
+        a learned DFA; the default compares whole DFAs.
 
     Returns:
       A strict-JSON dict: ``algorithm``, ``seed``, ``n_traces``, ``states`` (the reference's),
@@ -131,6 +140,8 @@ def dfa_confidence(
       ValueError: bad arguments, or whatever the learner raises on the full traces.
     """
     _check(traces, algorithm, folds, resamples, n_words)
+    if not isinstance(until_accept, bool):
+        raise ValueError(f"until_accept must be a bool, got {until_accept!r}")
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     reference, info = learn_dfa(traces, algorithm, return_info=True, **options)
@@ -144,11 +155,14 @@ def dfa_confidence(
     failures += sum(d is None for d in boots)
     boots = [d for d in boots if d is not None]
     symbols = traces.alphabet()
+    if until_accept:
+        reference, boots = stop_at_accept(reference), [stop_at_accept(d) for d in boots]
     same = [equivalent(reference, d, symbols=symbols)[0] for d in boots]
     scored = [a for a in fold_acc if a is not None]
     return {
         "algorithm": algorithm,
         "seed": int(seed),
+        "until_accept": bool(until_accept),
         "n_traces": len(traces),
         "states": reference.n_states,
         "n_overruled": int(info.get("n_overruled", 0)),

@@ -302,12 +302,13 @@ def learner_options(cfg: ImitationConfig) -> dict[str, Any]:
 def confidence(cfg: ImitationConfig, traces: TraceSet) -> dict[str, Any]:
     """The learned DFA's confidence figures (:func:`rbil_jax.automata.confidence
     .dfa_confidence` with the config's learner and seed; 3 folds and 5 bootstrap resamples,
-    so that it costs about eight times the learning), for the report."""
+    so that it costs about eight times the learning), for the report. DFAs are compared up to
+    their first acceptance, as the report judges the learned DFA."""
     from rbil_jax.automata.confidence import dfa_confidence
 
     opts = learner_options(cfg)
     return dfa_confidence(traces, opts.pop("algorithm"), seed=cfg.seed, folds=3, resamples=5,
-                          **opts)
+                          until_accept=True, **opts)
 
 
 def heldout_traces(cfg: ImitationConfig, true_dfa: DFA, key: jax.Array) -> TraceSet:
