@@ -69,7 +69,7 @@ NOISE = [0.0, 0.05, 0.1, 0.2]
 NOISE_BOUND_FACTOR = 1.1  # maxsat's noise bound is this times the flip probability
 MAXSAT_BUDGET_S = 30.0  # maxsat's search (returns its best DFA so far after it)
 SAT_MAX_STATES = 30  # the exact SAT learner gives up beyond
-CONFIDENCE = {"folds": 3, "resamples": 5}  # as the pipeline's report
+CONFIDENCE = {"folds": 3, "resamples": 5, "until_accept": True}  # as the pipeline's report
 TIMING_REPEATS = 3
 SUCCESS_LEARNER = "maxsat (MDL)"  # the DFA learner of a learner-success row that names none
 NOISY_LEARNERS = NOISY_LABELS
@@ -253,10 +253,12 @@ def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1,
 
 def stability_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Bootstrap stability, cross-validated accuracy and overruled share of the noise-tolerant
-    learners' DFAs, grouped by equivalence with the true DFA (up to the first acceptance)."""
+    learners' DFAs, grouped by equivalence with the true DFA (up to the first acceptance); only
+    rows whose resampled DFAs were compared up to the first acceptance too."""
     out = []
     for eq in (True, False):
-        group = [r for r in rows if r.get("confidence") and r["equivalent_until_accept"] is eq]
+        group = [r for r in rows if (r.get("confidence") or {}).get("until_accept")
+                 and r["equivalent_until_accept"] is eq]
         stab = [r["confidence"]["stability"] for r in group
                 if r["confidence"]["stability"] is not None]
         cv = [r["confidence"]["cv_accuracy"] for r in group
@@ -446,7 +448,8 @@ def markdown(r: dict[str, Any]) -> str:
         "### The noise-tolerant learners: time, overruled traces, confidence",
         "",
         "Confidence figures as the report's (3-fold cross-validated accuracy; stability: the "
-        "share of 5 bootstrap resamples whose learned DFA is equivalent to the full set's).",
+        "share of 5 bootstrap resamples whose learned DFA is equivalent to the full set's up to "
+        "the first acceptance).",
         "",
         _noisy_table(rows),
         "",

@@ -741,8 +741,9 @@ def test_third_party_seeds_merge_and_the_goal_asks_every_seed(monkeypatch):
     assert by["third_party_minatar-breakout"]["met"] is False
 
 
-def _noisy_row(game, seed, noise, learner, eq, stability=None):
-    conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9}
+def _noisy_row(game, seed, noise, learner, eq, stability=None, until_accept=True):
+    conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9,
+                                           "until_accept": until_accept}
     return {"game": game, "seed": seed, "noise": noise, "learner": learner, "status": "ok",
             "equivalent_until_accept": eq, "confidence": conf}
 
@@ -822,6 +823,9 @@ def test_noisy_learning_goals_need_every_seed():
                 == ("breakout", 0, 0.2)]) == 2
     assert got["noise_levels"] == [0.0, 0.1, 0.2]
     assert sum(t["runs"] for t in got["stability"]) == len(got["rows"])
+    # rows whose resampled DFAs were compared as whole DFAs stay out of the stability table
+    whole = [_noisy_row("breakout", 0, 0.0, "edsm_noisy", True, 0.0, until_accept=False)]
+    assert sum(t["runs"] for t in stability_table(got["rows"] + whole)) == len(got["rows"])
 
 
 def test_noisy_learning_marks_dfas_equivalent_on_the_feasible_words():
