@@ -253,11 +253,7 @@ def _learn_voted(
     dfa, info = _learn_exact(voted, "lstar", "closed", None, passive, unseen, own)
     info["oracle"] = "vote"
     words, counts = traces.words_and_counts()
-    if words:
-        syms, lengths = pad_symbols(words)
-        pred = accepts_padded(dfa, syms, lengths)
-    else:
-        pred = np.zeros(0, bool)
+    pred = accepts_symbols(dfa, words) if words else np.zeros(0, bool)
     _overruled_info(info, traces, words, counts, pred, np.zeros(0, bool))
     info["time_s"] = time.perf_counter() - t0
     return (dfa, info) if return_info else dfa
