@@ -27,6 +27,7 @@ competitor option's value as ``<path>``.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import json
 import os
 import platform
@@ -562,8 +563,12 @@ NOISY_TIMING_TRACES = 1000  # the traces of that timing
 NOISY_SEEDS = 3  # seeds per game the equivalence goals ask for
 #: noisy_learning's labels of its noise-tolerant learners
 NOISY_LABELS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy", "lstar (vote)")
+#: the DFA learner of a noisy_learning learner-success row that names none (rows before the
+#: learner was recorded)
+UNNAMED_SUCCESS_LEARNER = "maxsat (MDL)"
 
 
+@functools.cache
 def noisy_learner(game: str) -> str:
     """The noisy_learning label of the learner the equivalence and learner-success goals judge
     on ``game``: the game's default learner in its noise-tolerant form
@@ -1066,7 +1071,7 @@ def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
            _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
     ls = {x["game"]: x for x in r.get("learner_success") or []
-          if x.get("learner", "maxsat (MDL)") == noisy_learner(x["game"])}
+          if x.get("learner", UNNAMED_SUCCESS_LEARNER) == noisy_learner(x["game"])}
     ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
     fig = ", ".join(f"{g} {x['learner_success']:.3f} ({noisy_learner(g)}, seed {x['seed']})"
                     for g, x in ls.items())

@@ -52,6 +52,7 @@ from benchmarks.common import (
     NOISY_LABELS,
     NOISY_TIMING_TRACES,
     REDACTED,
+    UNNAMED_SUCCESS_LEARNER,
     bench_parser,
     md_table,
     noisy_learner,
@@ -71,8 +72,6 @@ MAXSAT_BUDGET_S = 30.0  # maxsat's search (returns its best DFA so far after it)
 SAT_MAX_STATES = 30  # the exact SAT learner gives up beyond
 CONFIDENCE = {"folds": 3, "resamples": 5, "until_accept": True}  # as the pipeline's report
 TIMING_REPEATS = 3
-SUCCESS_LEARNER = "maxsat (MDL)"  # the DFA learner of a learner-success row that names none
-NOISY_LEARNERS = NOISY_LABELS
 
 
 def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
@@ -174,7 +173,7 @@ def run_game(entry: dict[str, Any], quick: bool, noise: list[float],
         for label, alg, opts in learners(cfg, p):
             if only is not None and label not in only:
                 continue
-            row = run_learner(traces, alg, opts, true, seen, label in NOISY_LEARNERS,
+            row = run_learner(traces, alg, opts, true, seen, label in NOISY_LABELS,
                               entry["seed"], feasible)
             rows.append({"game": entry["game"], "task": entry["task"], "seed": entry["seed"],
                          "noise": p, "learner": label, "algorithm": alg, "options": opts,
@@ -322,7 +321,7 @@ def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
     for key in ("rows", "trace_sets", "learner_success"):
         def ident(x: dict[str, Any], key: str = key) -> tuple:
             who = {"rows": x.get("learner"),
-                   "learner_success": x.get("learner", SUCCESS_LEARNER)}.get(key)
+                   "learner_success": x.get("learner", UNNAMED_SUCCESS_LEARNER)}.get(key)
             return (x["game"], x["seed"], x.get("noise"), who)
 
         done = {ident(x) for x in new[key]}
@@ -382,7 +381,7 @@ def _main_table(rows: list[dict[str, Any]]) -> str:
 def _noisy_table(rows: list[dict[str, Any]]) -> str:
     body = []
     for r in rows:
-        if r["learner"] not in NOISY_LEARNERS:
+        if r["learner"] not in NOISY_LABELS:
             continue
         c = r.get("confidence") or {}
         ok = r["status"] == "ok"
@@ -478,7 +477,7 @@ def markdown(r: dict[str, Any]) -> str:
                             "learner success (true DFA)", "by the learned DFA", "env steps",
                             "probe rounds that relearned the DFA", "wall s"],
                            [[x["game"], x["task"], x["seed"], f"{100 * x['noise']:.0f}%",
-                             x.get("learner", SUCCESS_LEARNER), x["states"],
+                             x.get("learner", UNNAMED_SUCCESS_LEARNER), x["states"],
                              x["equivalent_until_accept"],
                              _fmt(x["learner_success"], ".3f"),
                              _fmt(x["learner_success_learned_dfa"], ".3f"),
@@ -562,11 +561,11 @@ def main() -> None:
                    help="only merge these results (e.g. of parallel runs into other folders, "
                         "later ones winning) into the stored one, and write it")
     a = p.parse_args()
-    known = {*NOISY_LEARNERS, "rpni", "edsm", "sat", *(f"lstar ({o})" for o in ORACLES)}
+    known = {*NOISY_LABELS, "rpni", "edsm", "sat", *(f"lstar ({o})" for o in ORACLES)}
     if a.learners and set(a.learners) - known:
         p.error(f"unknown --learners {sorted(set(a.learners) - known)}; valid: {sorted(known)}")
-    if a.success_learner is not None and a.success_learner not in NOISY_LEARNERS:
-        p.error(f"--success-learner must be one of {list(NOISY_LEARNERS)}")
+    if a.success_learner is not None and a.success_learner not in NOISY_LABELS:
+        p.error(f"--success-learner must be one of {list(NOISY_LABELS)}")
     if a.combine:
         result = stored_result(NAME, a.smoke)
         for path in a.combine:
