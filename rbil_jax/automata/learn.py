@@ -173,7 +173,8 @@ def learn_dfa(
         0.01); ``maxsat``: ``noise`` (``None``: MDL, or
         a bound in ``[0, 1)``), ``max_states``, ``time_limit`` (seconds), ``solver`` (RC2's,
         default ``"g3"``), ``clique``, ``random_walks`` (int: learn from few negatives),
-        ``seed``; ``edsm_noisy``: ``tolerance`` (default 0.1), ``alpha`` (default 0.05).
+        ``seed`` (the walks' and the incumbent's local search); ``edsm_noisy``:
+        ``tolerance`` (default 0.1), ``alpha`` (default 0.05).
 
     Returns:
       The minimal complete DFA over ``2**k`` symbols (initial state 0), or ``(dfa, info)``.
@@ -562,8 +563,8 @@ def _learn_noisy(
         else:
             noise = options.get("noise")
 
-            def incumbent() -> tuple[np.ndarray, np.ndarray, int]:
-                return _best_heuristic(apta, noise)
+            def incumbent(deadline: float | None) -> tuple[np.ndarray, np.ndarray, int]:
+                return _best_heuristic(apta, noise, seed, deadline)
 
             table, acc, extra = maxsat_identify(
                 apta, noise, options.get("max_states"), options.get("time_limit"),
@@ -580,20 +581,25 @@ def _learn_noisy(
     return (dfa, info) if return_info else dfa
 
 
-def _best_heuristic(apta: Any, noise: float | None) -> tuple[np.ndarray, np.ndarray, int]:
-    """MaxSAT's incumbent: ``edsm_noisy`` at a few tolerances (and ``noise``), the DFA of the
-    shortest description (:func:`~rbil_jax.automata.maxsat.description_length`)."""
+def _best_heuristic(apta: Any, noise: float | None, seed: int, deadline: float | None
+                    ) -> tuple[np.ndarray, np.ndarray, int]:
+    """MaxSAT's incumbent: of ``edsm_noisy`` at a few tolerances (and ``noise``) and the local
+    search (:func:`~rbil_jax.automata.local_search.mdl_local_search`, ``seed``, no size begun
+    after ``deadline``), the DFA of the shortest description
+    (:func:`~rbil_jax.automata.maxsat.description_length`; ties: the first)."""
+    from rbil_jax.automata.local_search import mdl_local_search
     from rbil_jax.automata.maxsat import _states_of, description_length
     from rbil_jax.automata.noisy import edsm_noisy
 
     total = int(apta.counts.sum())
-    best = None
+    found = []
     for tol in sorted({0.05, 0.1, 0.2} | ({noise} if noise else set())):
         t, a, e = edsm_noisy(apta, tol)
-        bits = description_length(_states_of(t), apta.n_symbols, e["cost"], total)
-        if best is None or bits < best[0]:
-            best = (bits, t, a, e["cost"])
-    return best[1], best[2], best[3]
+        found.append((t, a, e["cost"]))
+    fit = mdl_local_search(apta, seed=seed, deadline=deadline)
+    found.append((fit.table, fit.accepting, fit.cost))
+    return min(found, key=lambda f: description_length(_states_of(f[0]), apta.n_symbols, f[2],
+                                                       total))
 
 
 def _overruled_info(

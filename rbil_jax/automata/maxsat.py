@@ -362,8 +362,9 @@ def _mdl_budget(n: int, m: int, total: int, best: float) -> int:
     return lo
 
 
-#: a heuristic DFA to start from and to fall back on: ``(table, accepting, cost)``
-Incumbent = Callable[[], tuple[np.ndarray, np.ndarray, int]]
+#: a heuristic DFA to start from and to fall back on, given the search's deadline
+#: (``time.monotonic()`` or ``None``): ``(table, accepting, cost)``
+Incumbent = Callable[[float | None], tuple[np.ndarray, np.ndarray, int]]
 
 
 def _states_of(table: np.ndarray) -> int:
@@ -436,7 +437,7 @@ def maxsat_identify(
     if best is None:  # timed out with no finished size: the heuristic's DFA
         if incumbent is None:
             raise RuntimeError("the time limit ran out before any size was solved")
-        table, acc, cost = incumbent()
+        table, acc, cost = incumbent(deadline)
         info["fallback"] = "incumbent"
         best = SizeResult(_states_of(table), "fallback", int(cost), table, acc)
     elif best.status == "fallback":
@@ -500,7 +501,7 @@ def _mdl_search(
     best: SizeResult | None = None
     best_bits = math.inf
     if incumbent is not None:
-        table, acc, cost = incumbent()
+        table, acc, cost = incumbent(deadline)
         best = SizeResult(_states_of(table), "fallback", int(cost), table, acc)
         best_bits = description_length(best.n, m, best.cost, total)
     floor = irreducible_cost(apta)  # every DFA overrules at least these traces
