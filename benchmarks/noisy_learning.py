@@ -326,10 +326,25 @@ def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
 
         done = {ident(x) for x in new[key]}
         out[key] = [x for x in old.get(key) or [] if ident(x) not in done] + new[key]
+    out["rows"] = sorted(out["rows"], key=_row_order)
+    out["trace_sets"] = sorted(out["trace_sets"], key=_row_order)
     out["timing"] = new["timing"] or old.get("timing")
     out["noise_levels"] = sorted({*new["noise_levels"], *old.get("noise_levels", [])})
     out["stability"] = stability_table(out["rows"])
     return out
+
+
+#: the tables' column order: the exact learners, then the noise-tolerant ones
+COLUMNS = ("rpni", "edsm", "sat", "lstar (the game's oracle)", *NOISY_LABELS)
+
+
+def _row_order(x: dict[str, Any]) -> tuple:
+    """Rows (and trace sets) by game as in :data:`GAMES`, seed, noise level, then learner as
+    in :data:`COLUMNS`, whatever order the merged runs came in."""
+    game = GAMES.index(x["game"]) if x["game"] in GAMES else len(GAMES)
+    col = _column(x.get("learner", ""))
+    return (game, x["game"], x["seed"], x.get("noise", -1.0),
+            COLUMNS.index(col) if col in COLUMNS else len(COLUMNS), col)
 
 
 def _command() -> str:

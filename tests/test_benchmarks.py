@@ -868,6 +868,26 @@ def test_noisy_learning_tables_take_sets_that_only_some_learners_ran():
     assert "| sapientino | 0 | 0% | 20 | 0 | — | 5 ✗ |" in table
 
 
+def test_noisy_learning_merge_orders_rows_by_game_seed_noise_and_learner():
+    """Merged runs come back in one order (games as run, exact learners first), whatever
+    order the runs were combined in."""
+    from benchmarks.noisy_learning import merge
+
+    def result(rows):
+        return {"rows": rows, "trace_sets": [], "learner_success": [], "timing": None,
+                "noise_levels": sorted({r["noise"] for r in rows})}
+
+    old = result([_noisy_row("breakout", 0, 0.0, "maxsat (MDL)", True),
+                  _noisy_row("sapientino", 1, 0.1, "rpni", True),
+                  _noisy_row("sapientino", 1, 0.1, "edsm_noisy", True)])
+    new = result([_noisy_row("sapientino", 0, 0.2, "lstar (closed)", True),
+                  _noisy_row("sapientino", 1, 0.1, "maxsat (MDL)", False)])
+    got = [(r["game"], r["seed"], r["noise"], r["learner"]) for r in merge(new, old)["rows"]]
+    assert got == [("sapientino", 0, 0.2, "lstar (closed)"), ("sapientino", 1, 0.1, "rpni"),
+                   ("sapientino", 1, 0.1, "maxsat (MDL)"), ("sapientino", 1, 0.1, "edsm_noisy"),
+                   ("breakout", 0, 0.0, "maxsat (MDL)")]
+
+
 def test_noisy_cache_round_trips_the_episodes():
     """The cached symbols give back the episodes' fluents up to each length (False after)."""
     import numpy as np

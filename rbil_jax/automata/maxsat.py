@@ -24,7 +24,10 @@ leaves is hard. A time limit interrupts RC2 (only its interruptible calls: a run
 by one core); the search then returns the best DFA found so far, flagged in its info.
 
 The size (:func:`maxsat_identify`) is the smallest ``n`` with ``cost(n) <= B`` for a noise
-bound, else the ``n`` of minimum description length (:func:`description_length`).
+bound, else the ``n`` of minimum description length (:func:`description_length`). The MDL
+search starts from a heuristic incumbent (``learn_dfa`` passes the shortest description among
+:mod:`.noisy`'s and :mod:`.local_search`'s DFAs): its description length bounds every size's
+budget, and the time limit falls back on it.
 """
 
 from __future__ import annotations
