@@ -118,3 +118,16 @@ def test_maxsat_incumbent_is_the_shortest_of_edsm_noisy_and_the_search():
     # and a maxsat that runs out of time returns a DFA no longer than it
     _, info = learn_dfa(noisy, "maxsat", time_limit=1e-3, return_info=True)
     assert info["fallback"] == "incumbent" and math.isfinite(info["description_length_bits"])
+
+
+def test_batches_give_the_same_scores(monkeypatch):
+    """Splitting the neighbours into batches (large alphabets) changes no score."""
+    apta = apta_of({(0, 1, 1): (3, 1), (1,): (0, 3), (0, 0): (2, 2), (1, 0, 1): (1, 0)})
+    tree = LS.LabelTree(apta)
+    tables = LS._neighbours(np.array([[1, 0], [2, 1], [0, 2]]), np.ones((3, 2), bool))
+    whole = LS._scores(tree, tables)
+    monkeypatch.setattr(LS, "_BATCH", apta.n_nodes * 2)  # two tables per batch
+    parts = LS._scores(tree, tables)
+    np.testing.assert_array_equal(whole[0], parts[0])
+    np.testing.assert_array_equal(whole[1], parts[1])
+    assert len(tables) == 3 * 2 * 2

@@ -36,6 +36,8 @@ from rbil_jax.automata.passive import APTA
 #: positive and negative labels share one float64 sum as ``P * _SHIFT + N`` (exact while the
 #: labels number fewer than ``_SHIFT``: ``P * _SHIFT + N < 2 ** 52``)
 _SHIFT = float(2 ** 26)
+#: the most (table, node) states one batch of :meth:`LabelTree.counts` holds
+_BATCH = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ class LabelTree:
         self.parents = [apta.parent[lv].astype(np.int32) for lv in self.levels]
         self.symbols = [apta.parent_sym[lv].astype(np.int32) for lv in self.levels]
         if apta.counts.sum() >= _SHIFT:
-            raise ValueError(f"local search counts at most {_SHIFT - 1} labels")
+            raise ValueError(f"local search counts fewer than {int(_SHIFT)} labels")
         self.pos = apta.counts[:, 0].astype(np.float64)
         self.neg = apta.counts[:, 1].astype(np.float64)
         self.n_nodes, self.m = apta.n_nodes, apta.n_symbols
@@ -82,6 +84,8 @@ class LabelTree:
         """Each node's ``positive * _SHIFT + negative`` labels, repeated for ``k`` tables
         (node-major)."""
         if k not in self._tiled:
+            if len(self._tiled) >= 8:  # a descent's batch sizes vary: keep a few
+                self._tiled.clear()
             self._tiled[k] = np.repeat(self.pos * _SHIFT + self.neg, k)
         return self._tiled[k]
 
@@ -127,16 +131,23 @@ def _xlogx(x: np.ndarray) -> np.ndarray:
     return x * np.log(np.maximum(x, 1.0))
 
 
+def _loss_and_cost(pos: np.ndarray, neg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    loss = (_xlogx(pos + neg) - _xlogx(pos) - _xlogx(neg)).sum(-1)
+    return loss, np.minimum(pos, neg).sum(-1).astype(np.int64)
+
+
 def _scores(tree: LabelTree, tables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(loss float64[K], cost int64[K])`` of each of ``tables`` ``int[K, n, m]``."""
-    pos, neg = tree.counts(tables)
-    loss = (_xlogx(pos + neg) - _xlogx(pos) - _xlogx(neg)).sum(1)
-    return loss, np.minimum(pos, neg).sum(1).astype(np.int64)
+    """``(loss float64[K], cost int64[K])`` of each of ``tables`` ``int[K, n, m]``, in
+    batches of at most :data:`_BATCH` node states."""
+    step = max(1, _BATCH // tree.n_nodes)
+    parts = [_loss_and_cost(*tree.counts(tables[i:i + step]))
+             for i in range(0, len(tables), step)]
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
 def _fit(tree: LabelTree, table: np.ndarray) -> Fit:
     pos, neg = tree.counts(table[None])
-    loss, cost = _scores(tree, table[None])
+    loss, cost = _loss_and_cost(pos, neg)
     return Fit(table.astype(np.int32), pos[0] > neg[0], int(cost[0]), float(loss[0]))
 
 
