@@ -29,11 +29,14 @@ The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the wh
 10%-noise traces of seed 0 (each game, one seed), judged by the true DFA: the DFA of the game's
 default learner in its noise-tolerant form (:func:`benchmarks.common.noisy_learner`, which the
 equivalence goals judge too; ``--success-learner LABEL``: another noise-tolerant learner's).
+With ``--held-out``, MaxSAT's local-search incumbent also runs alone on random targets that its
+effort was not chosen on (:data:`HELD_OUT`).
 
     python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
     python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
     python -m benchmarks.noisy_learning --learner-success --merge --games breakout --seeds 0
     python -m benchmarks.noisy_learning --learners "lstar (vote)" --merge   # one learner
+    python -m benchmarks.noisy_learning --no-sets --no-timing --held-out --merge
     python -m benchmarks.noisy_learning --quick               # as --smoke, XLA's full codegen
     python -m benchmarks.noisy_learning --smoke               # quick budgets, sapientino
 """
@@ -220,6 +223,60 @@ def timing(entry: dict[str, Any], repeats: int = TIMING_REPEATS) -> dict[str, An
             "median_s": float(np.median(times)), **out}
 
 
+#: the local search's held-out check: random minimal targets (``min_states``..``max_states``
+#: states before minimising, 2 fluents), ``traces`` balanced random words each, flipped at
+#: ``noise``; ``quick``: a smaller version for the harness
+HELD_OUT = {"targets": 12, "min_states": 4, "max_states": 6, "traces": 1000, "max_length": 12,
+            "noise": 0.2}
+HELD_OUT_QUICK = {"targets": 2, "min_states": 3, "max_states": 4, "traces": 200,
+                  "max_length": 8, "noise": 0.2}
+
+
+def held_out(spec: dict[str, Any], seed: int = 0) -> dict[str, Any]:
+    """MaxSAT's local-search incumbent (:func:`rbil_jax.automata.local_search.mdl_local_search`,
+    seed 0) on random targets, none of which its effort was chosen on: per target its states,
+    the labels the target and the search's DFA overrule, both description lengths, equivalence
+    and the search's time."""
+    import numpy as np
+
+    from rbil_jax.automata.dfa import (
+        DFA,
+        accepts_padded,
+        equivalent,
+        minimize,
+        pad_symbols,
+        random_dfa,
+    )
+    from rbil_jax.automata.local_search import mdl_local_search
+    from rbil_jax.automata.maxsat import description_length
+    from rbil_jax.automata.passive import build_apta_counts
+    from rbil_jax.automata.traces import flip_labels, sample_traces
+
+    fluents, rng, rows = ("a", "b"), np.random.default_rng(seed), []
+    for i in range(spec["targets"]):
+        size = int(rng.integers(spec["min_states"], spec["max_states"] + 1))
+        target = minimize(random_dfa(rng, size, fluents))
+        ts = flip_labels(sample_traces(target, spec["traces"], spec["max_length"], seed=i,
+                                       balanced=True), spec["noise"], seed=i)
+        words, counts = ts.words_and_counts()
+        syms, lengths = pad_symbols(words)
+        apta = build_apta_counts(syms, lengths, counts, 1 << len(fluents))
+        t0 = time.perf_counter()
+        fit = mdl_local_search(apta, seed=0)
+        dt = time.perf_counter() - t0
+        pred = accepts_padded(target, syms, lengths)
+        truth = int(np.where(pred, counts[:, 1], counts[:, 0]).sum())
+        total, m, n = int(counts.sum()), apta.n_symbols, int(fit.table.shape[0])
+        found = minimize(DFA.create(fit.table, fit.accepting, 0, fluents))
+        rows.append({"target": i, "target_states": int(target.n_states),
+                     "apta_nodes": apta.n_nodes, "labels": total, "target_cost": truth,
+                     "target_bits": description_length(int(target.n_states), m, truth, total),
+                     "states": n, "cost": fit.cost,
+                     "bits": description_length(n, m, fit.cost, total),
+                     "equivalent": bool(equivalent(found, target)[0]), "time_s": dt})
+    return {"spec": spec, "seed": seed, "rows": rows}
+
+
 def learner_success(entry: dict[str, Any], quick: bool, p: float = 0.1,
                     label: str | None = None) -> dict[str, Any]:
     """``rbil_jax.imitate`` on the cached traces of ``entry`` with ``label_noise = p`` and the
@@ -281,7 +338,7 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
         seeds: list[int] | None = None, cache: Path | None = None, success: bool = False,
         timing_on: bool = True, sets_on: bool = True,
         noise: list[float] | None = None, only: list[str] | None = None,
-        success_learner: str | None = None) -> dict[str, Any]:
+        success_learner: str | None = None, held_out_on: bool = False) -> dict[str, Any]:
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
     on the first seed of each game."""
@@ -300,7 +357,9 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
             rows += [r | {"command": cmd} for r in run_game(entry, small, noise, only=only)]
     result = {"quick": quick, "smoke": smoke, "noise_levels": noise, "rows": rows,
               "trace_sets": sets, "stability": stability_table(rows), "timing": None,
-              "learner_success": ls}
+              "learner_success": ls, "held_out": None}
+    if held_out_on:
+        result["held_out"] = held_out(HELD_OUT_QUICK if small else HELD_OUT) | {"command": cmd}
     if timing_on and "sapientino" in games and 0 in seeds:
         entry = noisy_cache.collected("sapientino", 0, quick=small, cache=cache)
         result["timing"] = timing(entry, 1 if small else TIMING_REPEATS) | {"command": cmd}
@@ -329,6 +388,7 @@ def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
     out["rows"] = sorted(out["rows"], key=_row_order)
     out["trace_sets"] = sorted(out["trace_sets"], key=_row_order)
     out["timing"] = new["timing"] or old.get("timing")
+    out["held_out"] = new.get("held_out") or old.get("held_out")
     out["noise_levels"] = sorted({*new["noise_levels"], *old.get("noise_levels", [])})
     out["stability"] = stability_table(out["rows"])
     return out
@@ -484,6 +544,7 @@ def markdown(r: dict[str, Any]) -> str:
                   + f" s (median {t['median_s']:.2f} s); {t['states']} states, "
                   f"{t['n_overruled']} overruled, equivalent up to acceptance: "
                   f"{t['equivalent_until_accept']}."]
+    lines += _held_out_lines(r.get("held_out"))
     ls = r.get("learner_success") or []
     if ls:
         lines += ["", "### Learner trained on the noisy-learned DFA (one seed each)", "",
@@ -534,6 +595,32 @@ def _feasible_lines(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _held_out_lines(h: dict[str, Any] | None) -> list[str]:
+    """The held-out check of the local search (``--held-out``), or nothing."""
+    if not h:
+        return []
+    rows, spec = h["rows"], h["spec"]
+    shorter = sum(x["bits"] <= x["target_bits"] + 1e-9 for x in rows)
+    times = sorted(x["time_s"] for x in rows)
+    return ["", "### The local search on random targets (held out)", "",
+            f"MaxSAT's incumbent alone (`mdl_local_search`, seed 0) on {len(rows)} random "
+            f"minimal targets ({spec['min_states']}-{spec['max_states']} states before "
+            f"minimising, 2 fluents; target seed {h['seed']}), each from {spec['traces']} "
+            f"balanced random words of length <= {spec['max_length']} with "
+            f"{100 * spec['noise']:.0f}% of the labels flipped. Its effort was chosen on two "
+            f"Minecraft sets, none of these: description no longer than the target's on "
+            f"{shorter}/{len(rows)}, equivalent to the target on "
+            f"{sum(x['equivalent'] for x in rows)}/{len(rows)}, median time "
+            f"{times[len(times) // 2]:.1f} s.", "",
+            md_table(["target", "target states", "prefix-tree nodes", "labels",
+                      "target overrules", "target bits", "found states", "found overrules",
+                      "found bits", "equivalent", "time s"],
+                     [[x["target"], x["target_states"], x["apta_nodes"], x["labels"],
+                       x["target_cost"], f"{x['target_bits']:.0f}", x["states"], x["cost"],
+                       f"{x['bits']:.0f}", x["equivalent"], f"{x['time_s']:.1f}"]
+                      for x in rows])]
+
+
 def _probe_cell(x: dict[str, Any]) -> str:
     if "probe_rounds" not in x:
         return "— (before probe rounds)"
@@ -565,6 +652,8 @@ def main() -> None:
                    help="the DFA learner of --learner-success (default: the game's default "
                         "learner in its noise-tolerant form)")
     p.add_argument("--no-timing", action="store_true", help="skip the timing run")
+    p.add_argument("--held-out", action="store_true",
+                   help="also run the local search on random targets (held out)")
     p.add_argument("--no-sets", action="store_true",
                    help="skip the learners on the noisy sets (timing / learner success only)")
     p.add_argument("--learners", nargs="+", default=None, metavar="LABEL",
@@ -591,7 +680,8 @@ def main() -> None:
         print(markdown(result))
         return
     result = run(a.quick, a.smoke, a.games, a.seeds, a.cache, a.learner_success,
-                 not a.no_timing, not a.no_sets, a.noise, a.learners, a.success_learner)
+                 not a.no_timing, not a.no_sets, a.noise, a.learners, a.success_learner,
+                 a.held_out)
     if a.merge:  # read at the end: runs of other games may have written meanwhile
         result = merge(result, stored_result(NAME, a.smoke))
     write_result(NAME, result, markdown(result), smoke=a.smoke)

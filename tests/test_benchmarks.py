@@ -1026,3 +1026,21 @@ def test_presets_rerun_of_one_env_reruns_its_ablation_and_keeps_the_others(monke
     calls.clear()
     got = presets.run(False, False, ["breakout-ball"], old)  # no ablation of its own
     assert calls == [("breakout-ball", ())] and got["ablation"] == old["ablation"]
+
+
+def test_noisy_learning_held_out_check_of_the_local_search():
+    """The held-out section: one row per random target, its figures consistent, rendered, and
+    kept by a merge that did not rerun it."""
+    from benchmarks.noisy_learning import HELD_OUT_QUICK, held_out, markdown, merge
+
+    h = held_out(HELD_OUT_QUICK)
+    assert [x["target"] for x in h["rows"]] == list(range(HELD_OUT_QUICK["targets"]))
+    for x in h["rows"]:
+        assert 0 <= x["cost"] <= x["labels"] and x["states"] >= 1
+        if x["equivalent"]:  # the same language overrules the same labels
+            assert x["cost"] == x["target_cost"]
+    base = {"rows": [], "trace_sets": [], "learner_success": [], "timing": None,
+            "noise_levels": [], "stability": []}
+    kept = merge(base | {"held_out": None}, base | {"held_out": h})
+    assert kept["held_out"] == h
+    assert "### The local search on random targets (held out)" in markdown(kept | {"goals": []})
