@@ -94,7 +94,8 @@ def _disagreements(
     return out
 
 
-def _check(traces: Any, algorithm: Any, folds: Any, resamples: Any, n_words: Any) -> None:
+def _check(traces: Any, algorithm: Any, folds: Any, resamples: Any, n_words: Any,
+           until_accept: Any) -> None:
     if not isinstance(traces, TraceSet):
         raise ValueError(f"traces must be a TraceSet, got {type(traces).__name__}")
     if algorithm not in ALGORITHMS:
@@ -102,6 +103,8 @@ def _check(traces: Any, algorithm: Any, folds: Any, resamples: Any, n_words: Any
     for name, v, lo in (("folds", folds, 2), ("resamples", resamples, 1), ("n_words", n_words, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ValueError(f"{name} must be an int >= {lo}, got {v!r}")
+    if not isinstance(until_accept, bool):
+        raise ValueError(f"until_accept must be a bool, got {until_accept!r}")
     if len(set(traces.positive + traces.negative)) < folds:
         raise ValueError(f"{folds}-fold cross-validation needs at least {folds} distinct traces")
 
@@ -139,9 +142,7 @@ def dfa_confidence(
     Raises:
       ValueError: bad arguments, or whatever the learner raises on the full traces.
     """
-    _check(traces, algorithm, folds, resamples, n_words)
-    if not isinstance(until_accept, bool):
-        raise ValueError(f"until_accept must be a bool, got {until_accept!r}")
+    _check(traces, algorithm, folds, resamples, n_words, until_accept)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     reference, info = learn_dfa(traces, algorithm, return_info=True, **options)
