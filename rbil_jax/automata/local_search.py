@@ -89,17 +89,21 @@ class LabelTree:
             self._tiled[k] = np.repeat(self.pos * _SHIFT + self.neg, k)
         return self._tiled[k]
 
-    def states(self, table: np.ndarray) -> np.ndarray:
-        """``int64[N]``: the state each node's word reaches in ``table`` ``int[n, m]``."""
-        state = np.zeros(self.n_nodes, np.int64)
+    def states(self, tables: np.ndarray) -> np.ndarray:
+        """``int32[N, K]``: the state each node's word reaches in each of ``tables``
+        ``int[K, n, m]`` (node-major: each level is contiguous)."""
+        k, n, m = tables.shape
+        flat = tables.reshape(-1).astype(np.int32)
+        offset = (n * m) * np.arange(k, dtype=np.int32)
+        state = np.zeros((self.n_nodes, k), np.int32)
         for nodes, parents, symbols in zip(self.levels, self.parents, self.symbols, strict=True):
-            state[nodes] = table[state[parents], symbols]
+            state[nodes] = flat[state[parents] * m + (symbols[:, None] + offset)]
         return state
 
     def used(self, table: np.ndarray) -> np.ndarray:
         """``bool[n, m]``: the transitions of ``table`` that some node's word takes."""
         n, m = table.shape
-        state = self.states(table)
+        state = self.states(table[None])[:, 0]
         out = np.zeros(n * m, bool)
         for parents, symbols in zip(self.parents, self.symbols, strict=True):
             out[state[parents] * m + symbols] = True
@@ -115,13 +119,8 @@ class LabelTree:
           ``(P, N)``, each ``float64[K, n]``: the positive and negative labels of the words
           that end in each state.
         """
-        k, n, m = tables.shape
-        flat = tables.reshape(-1).astype(np.int32)
-        offset = (n * m) * np.arange(k, dtype=np.int32)
-        state = np.zeros((self.n_nodes, k), np.int32)  # node-major: each level is contiguous
-        for nodes, parents, symbols in zip(self.levels, self.parents, self.symbols, strict=True):
-            state[nodes] = flat[state[parents] * m + (symbols[:, None] + offset)]
-        slot = (state + n * np.arange(k, dtype=np.int32)).ravel()
+        k, n, _ = tables.shape
+        slot = (self.states(tables) + n * np.arange(k, dtype=np.int32)).ravel()
         both = np.bincount(slot, self._weights(k), k * n).reshape(k, n)  # one pass for both
         pos = np.floor(both / _SHIFT)
         return pos, both - pos * _SHIFT
@@ -163,18 +162,29 @@ def _neighbours(table: np.ndarray, used: np.ndarray) -> np.ndarray:
     return out
 
 
-def _descend(tree: LabelTree, table: np.ndarray, loss: float, best: list[Fit]
+class _Best:
+    """The lowest-cost :class:`Fit` met so far (ties: the first)."""
+
+    def __init__(self, fit: Fit) -> None:
+        self.fit = fit
+
+    def offer(self, fit: Fit) -> None:
+        if fit.cost < self.fit.cost:
+            self.fit = fit
+
+
+def _descend(tree: LabelTree, table: np.ndarray, loss: float, best: _Best
              ) -> tuple[np.ndarray, float]:
-    """Steepest descent on the loss from ``table``; ``best[0]`` keeps the lowest-cost table
-    met on the way. Returns the local optimum and its loss."""
+    """Steepest descent on the loss from ``table``, offering ``best`` the lowest-cost table met
+    on the way. Returns the local optimum and its loss."""
     while table.shape[0] > 1:
         cands = _neighbours(table, tree.used(table))
         if not len(cands):
             break
         losses, costs = _scores(tree, cands)
         c = int(np.argmin(costs))
-        if costs[c] < best[0].cost:
-            best[0] = _fit(tree, cands[c])
+        if costs[c] < best.fit.cost:
+            best.offer(_fit(tree, cands[c]))
         i = int(np.argmin(losses))
         if losses[i] >= loss - 1e-9 * max(1.0, abs(loss)):
             break
@@ -199,23 +209,23 @@ def search_size(tree: LabelTree, n: int, rng: np.random.Generator, starts: int =
       the :class:`Fit` of least cost (ties: the first found).
     """
     m = tree.m
-    best = [_fit(tree, np.zeros((n, m), np.int64))]
+    best = _Best(_fit(tree, np.zeros((n, m), np.int64)))
     for _ in range(starts if n > 1 else 0):
         if deadline is not None and time.monotonic() > deadline:
             break
         table = rng.integers(0, n, (n, m))
         fit = _fit(tree, table)
-        best[0] = fit if fit.cost < best[0].cost else best[0]
+        best.offer(fit)
         table, loss = _descend(tree, table, fit.loss, best)
         for _ in range(kicks):
             trial = table.copy()
             trial[rng.integers(0, n, kick), rng.integers(0, m, kick)] = rng.integers(0, n, kick)
             trial_fit = _fit(tree, trial)
-            best[0] = trial_fit if trial_fit.cost < best[0].cost else best[0]
+            best.offer(trial_fit)
             trial, trial_loss = _descend(tree, trial, trial_fit.loss, best)
             if trial_loss <= loss:
                 table, loss = trial, trial_loss
-    return best[0]
+    return best.fit
 
 
 def mdl_local_search(apta: APTA, seed: int = 0, patience: int = 2,
@@ -241,14 +251,12 @@ def mdl_local_search(apta: APTA, seed: int = 0, patience: int = 2,
     """
     from rbil_jax.automata.maxsat import description_length
 
-    for name, v in (("patience", patience), ("max_states", max_states)):
-        if name == "max_states" and v is None:
-            continue
+    limit = apta.n_nodes if max_states is None else max_states
+    for name, v in (("patience", patience), ("max_states", limit)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be a positive int, got {v!r}")
     tree = LabelTree(apta)
     total = int(apta.counts.sum()) if total is None else int(total)
-    limit = apta.n_nodes if max_states is None else max_states
     rng = np.random.default_rng(seed)
     best, bits, stale, n = None, math.inf, 0, 1
     while n <= limit and stale < patience:
