@@ -80,6 +80,14 @@ def test_bad_vote_parameters_raise(kwargs, match):
         learn_dfa(ts, "lstar", oracle="vote", **kwargs)
 
 
+def test_vote_parameters_take_numpy_floats():
+    """The vote's checker is the noise-tolerant learners' (``traces.number_in``): a numpy float
+    is a number, as ``edsm_noisy``'s tolerance check already took it."""
+    ts = from_counts({(1,): (3, 1), (2,): (0, 2)})
+    assert ts.voted(noise=np.float32(0.2), alpha=np.float64(0.01)).labels() == \
+        ts.voted(noise=0.2, alpha=0.01).labels()
+
+
 def test_vote_options_need_the_vote_oracle():
     ts = TraceSet(AB, [[1]], [[2]])
     with pytest.raises(ValueError, match=r"options \['noise'\] are for oracle='vote'"):

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from rbil_jax.automata.passive import APTA, blue_fringe
+from rbil_jax.automata.traces import number_in
 
 
 @functools.lru_cache(maxsize=4096)
@@ -150,18 +151,12 @@ class CountMerger:
         return index[sub], acc
 
 
-def _number_in(x: Any, lo: float, hi: float, closed_low: bool) -> bool:
-    if isinstance(x, bool) or not isinstance(x, int | float | np.floating):
-        return False
-    return (lo <= x if closed_low else lo < x) and x < hi
-
-
 def check_merge_args(tolerance: Any, alpha: Any) -> None:
     """Raises ValueError unless ``tolerance`` is in ``[0, 1)`` and ``alpha`` None or in
     ``(0, 1)``."""
-    if not _number_in(tolerance, 0.0, 1.0, closed_low=True):
+    if not number_in(tolerance, 0.0, 1.0, closed_low=True):
         raise ValueError(f"tolerance must be in [0, 1), got {tolerance!r}")
-    if alpha is not None and not _number_in(alpha, 0.0, 1.0, closed_low=False):
+    if alpha is not None and not number_in(alpha, 0.0, 1.0, closed_low=False):
         raise ValueError(f"alpha must be None or in (0, 1), got {alpha!r}")
 
 

@@ -70,12 +70,20 @@ def _names(word: Sequence[int], fluents: Sequence[str]) -> list[list[str]]:
     return [sorted(valuation(s, fluents)) for s in word]
 
 
+def number_in(x: Any, lo: float, hi: float, closed_low: bool) -> bool:
+    """Whether ``x`` is a real number (``int``, ``float`` or a numpy float, not ``bool``) in
+    ``[lo, hi)`` (``closed_low``) or ``(lo, hi)``."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.floating):
+        return False
+    return (lo <= x if closed_low else lo < x) and x < hi
+
+
 def check_vote_args(noise: Any, alpha: Any) -> None:
     """Raise ``ValueError`` unless ``noise`` is a number in ``[0, 0.5)`` and ``alpha`` one in
     ``(0, 1)`` (:meth:`TraceSet.voted`'s)."""
-    if isinstance(noise, bool) or not isinstance(noise, int | float) or not 0 <= noise < 0.5:
+    if not number_in(noise, 0.0, 0.5, closed_low=True):
         raise ValueError(f"noise must be a number in [0, 0.5), got {noise!r}")
-    if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0 < alpha < 1:
+    if not number_in(alpha, 0.0, 1.0, closed_low=False):
         raise ValueError(f"alpha must be a number in (0, 1), got {alpha!r}")
 
 
