@@ -63,6 +63,19 @@ class ToyTrainer(NamedTuple):
 BUDGET = Budget(target=0.97, window=0.05, patience=0.3)
 
 
+def test_a_stray_success_does_not_start_the_plateau_clock():
+    """A run at 0 but for one lucky episode (a windowed mean under ``min_delta``) has not
+    succeeded yet: it trains on to the maximum; one that reached ``min_delta`` and stalled
+    there stops on the plateau rule."""
+    n_total, n = 100, 60  # window 5 updates, patience 30
+    stray = np.zeros(n)
+    stray[3] = 0.02  # one success in 50 episodes of one update: a window mean of 0.004
+    assert BUDGET.stop(stray, n_total) is None
+    stalled = np.zeros(n)
+    stalled[:10] = 0.05  # a window mean of 0.05, then no gain for 50 updates
+    assert BUDGET.stop(stalled, n_total) == "plateau"
+
+
 def alone(key: jax.Array, n: int = 60, chunk: int = 4):
     runner_params, metrics, reason = train_chunked(ToyTrainer(), n, key, chunk_updates=chunk,
                                                    budget=BUDGET)

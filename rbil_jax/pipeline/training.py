@@ -24,8 +24,9 @@ class Budget:
         of the maximum updates is at least this.
       window: the share of the maximum updates the mean spans (at least 5 updates).
       patience: stop (``"plateau"``) once that mean has not risen by ``min_delta`` over its
-        best for this share of the maximum updates, after some success was seen (a run that
-        has never succeeded goes on to the maximum).
+        best for this share of the maximum updates, after it has reached ``min_delta`` once (a
+        run that has never succeeded, or only in a stray episode or two, goes on to the
+        maximum).
       min_delta: the rise that counts as a gain.
 
     Raises:
@@ -60,7 +61,7 @@ class Budget:
         for i, m in enumerate(means):
             if m >= ref + self.min_delta:
                 ref, last = m, i
-        seen = means.max() > 0
+        seen = means.max() >= self.min_delta
         if seen and len(means) - 1 - last >= max(1, round(self.patience * n_total)):
             return "plateau"
         return None
