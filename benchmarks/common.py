@@ -313,6 +313,15 @@ def stored_result(name: str, smoke: bool, row_keys: tuple[str, ...] = ()) -> dic
     return data
 
 
+def load_result(path: Path) -> dict[str, Any]:
+    """A result file written by :func:`write_result` (e.g. a run's into another folder, for a
+    ``--combine``), without what :func:`write_result` adds (name, machine, mode, goals)."""
+    from rbil_jax.io import read_json
+
+    data = read_json(path)
+    return {k: v for k, v in data.items() if k not in ("name", "machine", "mode", "goals")}
+
+
 def repeat_timing(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> dict[str, float]:
     """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times; seconds as
     ``{"median", "min", "max", "repeats"}``. ``fn`` must block until its result is ready.

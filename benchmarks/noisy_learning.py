@@ -57,6 +57,7 @@ from benchmarks.common import (
     REDACTED,
     UNNAMED_SUCCESS_LEARNER,
     bench_parser,
+    load_result,
     md_table,
     noisy_learner,
     pretty_command,
@@ -627,14 +628,6 @@ def _probe_cell(x: dict[str, Any]) -> str:
     return f"{x['probe_rounds_relearned']} of {x['probe_rounds']}"
 
 
-def _load(path: Path) -> dict[str, Any]:
-    """A stored result, without what :func:`benchmarks.common.write_result` adds."""
-    from rbil_jax.io import read_json
-
-    data = read_json(path)
-    return {k: v for k, v in data.items() if k not in ("name", "machine", "mode", "goals")}
-
-
 def main() -> None:
     from rbil_jax.automata.learn import ORACLES
 
@@ -673,7 +666,7 @@ def main() -> None:
     if a.combine:
         result = stored_result(NAME, a.smoke)
         for path in a.combine:
-            result = merge(_load(path), result)
+            result = merge(load_result(path), result)
         # the recorded command names no machine's folders (each row keeps its run's command)
         sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
         write_result(NAME, result, markdown(result), smoke=a.smoke)

@@ -17,17 +17,22 @@ same navix env, and the two DoorKey variants with their labeller and one-hot obs
     python -m benchmarks.third_party --quick               # minatar-breakout at its quick budgets,
                                                            # 2 rounds of throughput (timing)
     python -m benchmarks.third_party --smoke               # tiny throughput only (plumbing)
+    python -m benchmarks.third_party --combine a/third_party.json b/third_party.json
+                                        # merge seeds run in parallel (RBIL_BENCH_RESULTS_DIR)
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from benchmarks.common import (
+    REDACTED,
     bench_parser,
     goal_lines,
+    load_result,
     machine_info,
     md_table,
     stored_result,
@@ -131,15 +136,29 @@ def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
 
     default = [] if smoke else ["minatar-breakout"] if quick else list(GAMES)
     chosen = default if games is None else games
-    rows = [run_game(g, smoke or quick, s) for g in chosen for s in seeds]
-    kept = [r for r in (stored or {}).get("runs", [])
-            if not (r["game"] in chosen and r["seed"] in seeds)]
-    rows = sorted(kept + rows, key=lambda r: (list(GAMES).index(r["game"]), r["seed"]))
+    rows = merge_runs([run_game(g, smoke or quick, s) for g in chosen for s in seeds], stored)
     if stored is not None and "doorkey" not in chosen:
         tp = stored["throughput"]
     else:
         tp = throughput(smoke, 2 if quick else 5) if importlib.util.find_spec("navix") else None
     return {"quick": quick, "smoke": smoke, "runs": rows, "throughput": tp}
+
+
+def merge_runs(rows: list[dict[str, Any]], stored: dict | None) -> list[dict[str, Any]]:
+    """``rows`` with the ``stored`` rows of the (game, seed) pairs they do not have, in game
+    then seed order."""
+    done = {(r["game"], r["seed"]) for r in rows}
+    kept = [r for r in (stored or {}).get("runs", []) if (r["game"], r["seed"]) not in done]
+    return sorted(kept + rows, key=lambda r: (list(GAMES).index(r["game"]), r["seed"]))
+
+
+def combine(stored: dict[str, Any], paths: list[Path]) -> dict[str, Any]:
+    """The ``stored`` result with the game rows of the results at ``paths`` (runs into other
+    folders, e.g. seeds in parallel; later ones win); the throughput stays ``stored``'s."""
+    out = dict(stored)
+    for path in paths:
+        out["runs"] = merge_runs(load_result(path)["runs"], out)
+    return out
 
 
 def _f(x: Any) -> str:
@@ -199,9 +218,23 @@ def main() -> None:
     p.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
     p.add_argument("--merge", action="store_true",
                    help="keep the stored rows of the games and seeds not rerun")
+    p.add_argument("--combine", nargs="+", type=Path, default=None, metavar="JSON",
+                   help="only merge the game rows of these results (e.g. of parallel runs "
+                        "into other folders, later ones winning) into the stored one, and "
+                        "write it")
     a = p.parse_args()
     if any(s < 0 for s in a.seeds):
         p.error("--seeds must be non-negative")
+    if a.combine:
+        stored = stored_result(NAME, a.smoke, row_keys=("runs",))
+        if stored is None:
+            p.error("--combine needs a stored result to merge into")
+        result = combine(stored, a.combine)
+        # the recorded command names no machine's folders (each row keeps its run's command)
+        sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
+        write_result(NAME, result, markdown(result), smoke=a.smoke)
+        print(markdown(result))
+        return
     stored = stored_result(NAME, a.smoke, row_keys=("runs",)) if a.merge else None
     result = run(a.quick, a.smoke, a.games, stored, tuple(a.seeds))
     write_result(NAME, result, markdown(result), smoke=a.smoke)

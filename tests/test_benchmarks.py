@@ -741,6 +741,30 @@ def test_third_party_seeds_merge_and_the_goal_asks_every_seed(monkeypatch):
     assert by["third_party_minatar-breakout"]["met"] is False
 
 
+def test_third_party_combine_takes_the_rows_of_parallel_runs(tmp_path):
+    """``--combine`` puts the game rows of runs written into other folders over the stored
+    result (later files winning on a (game, seed) pair) and keeps the stored throughput."""
+    from benchmarks import third_party
+    from rbil_jax.io import atomic_write_json as write_json
+
+    def row(game, seed, success):
+        return {"game": game, "seed": seed, "learner_success": success}
+
+    stored = {"runs": [row("doorkey", 0, 0.99), row("minatar-breakout", 0, 0.0)],
+              "throughput": {"kept": True}}
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    write_json(a, {"name": "third_party", "runs": [row("minatar-breakout", 1, 0.5),
+                                                   row("minatar-breakout", 0, 0.7)],
+                   "throughput": {"kept": False}})
+    write_json(b, {"name": "third_party", "runs": [row("minatar-breakout", 1, 0.96)],
+                   "throughput": None})
+    got = third_party.combine(stored, [a, b])
+    assert got["throughput"] == {"kept": True}
+    assert [(r["game"], r["seed"], r["learner_success"]) for r in got["runs"]] == [
+        ("doorkey", 0, 0.99), ("minatar-breakout", 0, 0.7), ("minatar-breakout", 1, 0.96)]
+    assert stored["runs"][1]["learner_success"] == 0.0  # the stored result is not changed
+
+
 def _noisy_row(game, seed, noise, learner, eq, stability=None, until_accept=True):
     conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9,
                                            "until_accept": until_accept}
