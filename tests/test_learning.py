@@ -21,6 +21,7 @@ from rbil_jax.automata.traces import TraceSet, sample_traces
 AB = ("a", "b")
 CONFIGS = [
     ("rpni", {}),
+    ("rpni", {"sinks": True}),
     ("edsm", {}),
     ("sat", {}),
     ("lstar", {"oracle": "open"}),
@@ -436,14 +437,32 @@ def test_apta_is_shortlex_numbered():
 
 
 # ------------------------------------------------------------------ RPNI: the standard order
-def og_rpni_reference(delta: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def og_rpni_reference(delta: np.ndarray, label: np.ndarray,
+                      sinks: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Oncina & Garcia's RPNI written on a partition of the APTA nodes, independently of
     passive.py: union-find blocks named by their smallest node (shortlex-first word), nodes
     visited in shortlex order, a node that is the smallest of its block merged into the first
     red block (in order) that gives a consistent deterministic quotient, else made red. Each
-    trial runs on a copy of the partition."""
+    trial runs on a copy of the partition. With ``sinks``, a node from whose block no
+    positive label is reachable in the quotient (without passing a red block but the sink's)
+    goes to an extra rejecting node that loops on every symbol, its block listed last."""
     n, m = delta.shape
     kids = [{a: int(c) for a, c in enumerate(delta[v]) if c >= 0} for v in range(n)]
+
+    def dead(par, kd, lb, reds, v):
+        todo, seen = [find(par, v)], set()
+        while todo:
+            x = todo.pop()
+            if x in seen or x == find(par, n):
+                continue
+            if lb[x] == 1 or (x in reds and x != find(par, v)):
+                return False
+            seen.add(x)
+            todo += [find(par, c) for c in kd[x].values()]
+        return True
+
+    kids.append({a: n for a in range(m)})  # the sink, node n
+    label = np.append(label, 0)
 
     def find(par, v):
         while par[v] != v:
@@ -468,10 +487,15 @@ def og_rpni_reference(delta: np.ndarray, label: np.ndarray) -> tuple[np.ndarray,
                     kd[x][a] = c
         return True
 
-    state = (list(range(n)), kids, [int(v) for v in label])
+    state = (list(range(n + 1)), kids, [int(v) for v in label])
     red = [0]
+    used_sink = False
     for i in range(1, n):
         if find(state[0], i) != i:
+            continue
+        if sinks and dead(*state, {find(state[0], r) for r in red}, i):
+            assert merge(*state, n, i)
+            used_sink = True
             continue
         for r in red:
             trial = (list(state[0]), [dict(k) for k in state[1]], list(state[2]))
@@ -481,6 +505,8 @@ def og_rpni_reference(delta: np.ndarray, label: np.ndarray) -> tuple[np.ndarray,
         else:
             red.append(i)
     par, kd, lb = state
+    if used_sink:
+        red.append(find(par, n))
     index = {r: j for j, r in enumerate(red)}
     table = np.full((len(red), m), -1, dtype=np.int32)
     for j, r in enumerate(red):
@@ -499,11 +525,25 @@ def og_rpni_reference(delta: np.ndarray, label: np.ndarray) -> tuple[np.ndarray,
 def test_rpni_equals_oncina_garcia_reference(data):
     words = list(data)
     apta = build_apta(words, [data[w] for w in words], 3)
-    table, acc, info = rpni(apta)
-    ref_t, ref_a = og_rpni_reference(apta.delta, apta.label)
-    np.testing.assert_array_equal(table, ref_t)
-    np.testing.assert_array_equal(acc, ref_a)
-    assert info["apta_nodes"] == apta.n_nodes
+    for sinks in (False, True):
+        table, acc, info = rpni(apta, sinks=sinks)
+        ref_t, ref_a = og_rpni_reference(apta.delta, apta.label, sinks)
+        np.testing.assert_array_equal(table, ref_t)
+        np.testing.assert_array_equal(acc, ref_a)
+        assert info["apta_nodes"] == apta.n_nodes
+
+
+def test_rpni_sinks_fail_a_prefix_no_trace_continues_to_acceptance():
+    """The MinAtar case: "right first" (2) is only ever followed by "left" (1) and rejected;
+    plain RPNI folds it into the initial state, so "right, left, right" is accepted; with
+    ``sinks`` it goes to a rejecting sink, as the task has it."""
+    ts = TraceSet(AB, [[1, 2]], [[], [1], [2], [2, 1]])
+    plain, sunk = learn_dfa(ts, "rpni"), learn_dfa(ts, "rpni", sinks=True)
+    assert plain.accepts([2, 1, 2]) and not sunk.accepts([2, 1, 2])
+    assert consistent(plain, ts) and consistent(sunk, ts)
+    assert is_sink(sunk)[int(sunk.transitions[0, 2])]
+    with pytest.raises(ValueError, match="sinks must be a bool"):
+        learn_dfa(ts, "rpni", sinks="yes")
 
 
 @pytest.mark.parametrize("seed", range(3))

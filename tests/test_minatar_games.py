@@ -134,6 +134,29 @@ def test_variants_differ_and_registration_validates():
         game.make_env("expert", {"cols": 4})
 
 
+def test_the_game_learns_with_rpni_sinks_unless_told_otherwise():
+    """The game's DFA learner is RPNI with ``sinks`` (its expert never shows the wrong half,
+    then the other, then the wrong one again); the user's options go over the game's, and
+    another learner gets none of them."""
+    from rbil_jax.automata.learn import learn_dfa
+    from rbil_jax.automata.traces import TraceSet
+    from rbil_jax.pipeline.config import ImitationConfig
+    from rbil_jax.pipeline.stages import learner_options
+
+    cfg = ImitationConfig(game="minatar-breakout")
+    assert learner_options(cfg) == {"algorithm": "rpni", "sinks": True}
+    assert ImitationConfig(game="minatar-breakout", dfa_options={"sinks": False}).dfa_options \
+        == {"sinks": False}
+    assert ImitationConfig(game="minatar-breakout", algorithm="edsm").dfa_options == {}
+    L, R = {"left_clear"}, {"right_clear"}
+    # what the expert's episodes show: the task, or a wrong first half and then the other
+    ts = TraceSet(mg.FLUENTS, [[L, R]], [[], [L], [R], [R, L]])
+    dfa = learn_dfa(ts, **learner_options(cfg))
+    true = mg.TASKS["left_then_right"].dfa()
+    for word in ([R, L, R], [R, L, R, L, R], [L, R], [R, R]):
+        assert dfa.accepts(word) == true.accepts(word)
+
+
 @pytest.mark.slow
 def test_rbil_run_minatar_breakout_quick_end_to_end(tmp_path, capsys):
     import json

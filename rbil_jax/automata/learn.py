@@ -61,7 +61,7 @@ PASSIVE = ("edsm", "rpni", "sat")
 NOISY = ("edsm_noisy", "maxsat")
 UNSEEN = ("self", "sink")
 _OPTIONS = {
-    "rpni": set(),
+    "rpni": {"sinks"},
     "edsm": set(),
     "sat": {"solver", "max_states", "clique"},
     "lstar": {"max_rounds", "max_states", "solver", "clique", "noise", "alpha"},
@@ -88,7 +88,7 @@ def _passive_on(
     name: str, apta: Any, options: dict[str, Any]
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     if name == "rpni":
-        return rpni(apta)
+        return rpni(apta, **options)
     if name == "edsm":
         return edsm(apta)
     return sat_identify(apta, **options)
@@ -164,7 +164,9 @@ def learn_dfa(
       passive: the passive learner behind ``oracle="hybrid"``: ``"rpni" | "edsm" | "sat"``.
       unseen: ``"sink"`` or ``"self"``: where symbols absent from the data lead.
       return_info: also return a JSON-ready info dict (algorithm, time, states, queries...).
-      **options: ``sat``: ``solver`` (pysat name, default ``"cadical153"``), ``max_states``,
+      **options: ``rpni``: ``sinks`` (bool, default false: a prefix that no trace continues
+        to acceptance goes to a rejecting sink, :func:`~rbil_jax.automata.passive.rpni`);
+        ``sat``: ``solver`` (pysat name, default ``"cadical153"``), ``max_states``,
         ``clique`` (bool); ``lstar``: ``max_rounds``, ``max_states``, and with
         ``oracle="hybrid", passive="sat"`` also ``solver`` and ``clique``, which go to the
         passive SAT model together with ``max_states`` (the model then has at most
@@ -335,6 +337,8 @@ def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, 
         raise ValueError(
             f"unknown options {sorted(bad)} for {algorithm!r}; valid: {sorted(_OPTIONS[algorithm])}"
         )
+    if algorithm == "rpni" and not isinstance(options.get("sinks", False), bool):
+        raise ValueError(f"sinks must be a bool, got {options['sinks']!r}")
     if algorithm == "maxsat":
         _check_search_args(options.get("noise"), options.get("max_states"),
                            options.get("time_limit"), options.get("solver", "g3"))

@@ -303,11 +303,51 @@ class _Merger:
         return table, acc
 
 
-def rpni(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """RPNI (red-blue). Returns ``(int32[n, m] with -1 undefined, bool[n], info)``."""
+def _dead(mg: _Merger, b: int, red_set: set[int], sink: int) -> bool:
+    """Whether no positive label is reachable from blue ``b`` in ``mg``'s hypothesis without
+    passing a red state other than ``sink`` (folds may have written labels and transitions
+    into a blue block, so the APTA's own subtree does not tell)."""
+    stack, seen = [b], {b}
+    while stack:
+        v = stack.pop()
+        if mg.label[v] == 1:
+            return False
+        for _, c in mg.kids[v]:
+            if c == sink or c in seen:
+                continue
+            if c in red_set:
+                return False
+            seen.add(c)
+            stack.append(c)
+    return True
+
+
+def _add_sink(mg: _Merger) -> int:
+    """Append a rejecting state that loops on every symbol to ``mg``; its node."""
+    s = len(mg.label)
+    mg.rows.append([s] * mg.m)
+    mg.kids.append([(a, s) for a in range(mg.m)])
+    mg.label.append(0)
+    mg.rep.append(s)
+    return s
+
+
+def rpni(apta: APTA, sinks: bool = False) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """RPNI (red-blue). Returns ``(int32[n, m] with -1 undefined, bool[n], info)``.
+
+    With ``sinks``, a blue state from which the hypothesis reaches no positive label (but
+    through the sink) is merged into a rejecting sink state (the last row, looping on every
+    symbol) before any red state is tried: a prefix that no trace continues to acceptance
+    fails for good, instead of being folded into whatever state it is consistent with (e.g.
+    "the wrong half first" into the initial state, when no trace shows the wrong half and
+    then the task). The result is still consistent with every trace.
+    """
     mg = _Merger(apta)
     lab, rep = mg.label, mg.rep
     red, red_set = [0], {0}
+    sink = _add_sink(mg) if sinks else -1
+    if sinks:
+        red_set.add(sink)  # a state, never blue; tried for no merge but the dead blues'
     attempts = 0
     while True:
         blue = mg.blues(red, red_set)
@@ -315,6 +355,12 @@ def rpni(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
             break
         b = min(blue, key=rep.__getitem__)  # the blue block with the shortlex-first word
         i = blue[b]
+        if sinks and _dead(mg, b, red_set, sink):
+            attempts += 1
+            if mg.merge(sink, b, i) < 0:  # no positive label reachable: cannot happen
+                raise AssertionError("a block without positives conflicts with the sink")
+            mg.commit()
+            continue
         lb = lab[b]
         for r in red:
             attempts += 1
@@ -326,6 +372,8 @@ def rpni(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         else:
             red.append(b)
             red_set.add(b)
+    if sinks and any(c == sink for r in red for _, c in mg.kids[r]):
+        red.append(sink)
     table, acc = mg.result(red)
     return table, acc, {"merge_attempts": attempts, "apta_nodes": apta.n_nodes}
 

@@ -33,6 +33,12 @@ it sees MinAtar's ``10 x 10 x 4`` channels (paddle, ball, trail, bricks), flatte
 **Tasks** (:data:`TASKS`): ``left_then_right`` (default), LTLf
 ``!right_clear U (left_clear & F right_clear)``: clear the left half first, then the right
 half; and ``right_then_left``, the mirror.
+
+**The DFA learner.** RPNI with ``sinks`` (the game's ``defaults``): a prefix that no trace
+continues to acceptance goes to a rejecting sink. The expert's wall does not refill, so no
+expert episode shows the wrong half, then the other, then the wrong one again; plain RPNI then
+folds "the wrong half first" into the initial state, a bolt that never penalises the wrong
+half (see benchmarks/RESULTS.md for what that costs the learner).
 """
 
 from __future__ import annotations
@@ -146,19 +152,25 @@ def minatar_game(name: str = "minatar-breakout"):
     from rbil_jax.pipeline.games import Game
 
     return Game(name, expert_env=Variant("expert"), learner_env=Variant("learner"),
-                fluents=FLUENTS, tasks=TASKS, default_task=DEFAULT_TASK)
+                fluents=FLUENTS, tasks=TASKS, default_task=DEFAULT_TASK,
+                defaults={"algorithm": "rpni", "dfa_options": {"sinks": True}})
 
 
 def presets() -> dict[str, Any]:
     """The variants' PPO presets (maxima: the pipeline's budget stops earlier), by env name:
     the expert ``breakout-bullets``'s; the learner PureJaxRL's MinAtar config (64 envs x 128
-    steps, 8 minibatches, lr 5e-3, ReLU 64 x 64) with one head per DFA state."""
+    steps, 8 minibatches, lr 5e-3, ReLU 64 x 64) with one head per DFA state and the
+    count-based novelty bonus (:class:`~rbil_jax.learners.novelty.Novelty`, coef 1): without
+    it PPO settles, on some seeds for all of its steps, on a policy that breaks about 25
+    bricks and loses the ball before either half is clear."""
     from rbil_jax.learners.networks import Network
+    from rbil_jax.learners.novelty import Novelty
     from rbil_jax.learners.presets import PRESETS
 
     minatar = PRESETS["default"].replace(
-        num_envs=64, num_steps=128, num_minibatches=8, lr=5e-3, total_timesteps=6_000_000,
-        network=Network(hidden_sizes=(64, 64), activation="relu", dfa_heads=True))
+        num_envs=64, num_steps=128, num_minibatches=8, lr=5e-3, total_timesteps=30_000_000,
+        network=Network(hidden_sizes=(64, 64), activation="relu", dfa_heads=True),
+        novelty=Novelty(coef=1.0))
     return {"breakout-bullets-wall": PRESETS["breakout-bullets"], "Breakout-MinAtar": minatar}
 
 

@@ -65,7 +65,9 @@ class ImitationConfig:
       algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
       dfa_options: the DFA learner's options (``learn_dfa``'s ``**options``), e.g.
         ``{"noise": 0.11}`` for L* with the vote oracle or for maxsat, ``{"time_limit": 60}``
-        for maxsat; checked against the learner (algorithm and oracle) at once.
+        for maxsat; checked against the learner (algorithm and oracle) at once. With the
+        game's default DFA learner, the user's options go over the game's
+        (``Game.defaults["dfa_options"]``); with another learner, the user's alone.
       prefixes: label every prefix of each episode too.
       label_noise: flip each collected trace's label with this probability (experiments with
         imperfect demonstrations: learn with a noise-tolerant ``algorithm``, ``"maxsat"`` or
@@ -181,6 +183,9 @@ class ImitationConfig:
                 object.__setattr__(self, name, game.defaults.get(name, value))
         for name in ("expert_ppo", "learner_ppo"):  # the user's over the game's
             object.__setattr__(self, name, {**game.defaults.get(name, {}), **getattr(self, name)})
+        if self.algorithm == game.defaults.get("algorithm", LEARNING_DEFAULTS["algorithm"]):
+            object.__setattr__(self, "dfa_options",  # the game's go with its DFA learner
+                               {**game.defaults.get("dfa_options", {}), **self.dfa_options})
         if self.quick:
             for name, cap in QUICK.items():
                 object.__setattr__(self, name, min(cap, getattr(self, name)))

@@ -42,8 +42,9 @@ class Game:
         ``fluents``).
       default_task: the task run when none is named (default: the first).
       defaults: :class:`~rbil_jax.pipeline.config.ImitationConfig` values for this game
-        (e.g. ``algorithm``, ``oracle``, ``trace_stop``, ``expert_ppo``, ``learner_ppo``), used
-        where the user gives none.
+        (e.g. ``algorithm``, ``oracle``, ``trace_stop``, ``expert_ppo``, ``learner_ppo``, and
+        ``dfa_options``, which go with the game's default DFA learner), used where the user
+        gives none.
     """
 
     name: str
