@@ -160,7 +160,7 @@ def goals_table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
         else:
             m = data.get("machine", {})
             row = [text, g["figure"], met_text(g["met"]),
-                   f"{bench} ({result_mode(data)}), {m.get('date', '?')}"]
+                   f"{bench} ({result_mode(data)}), {g.get('measured', m.get('date', '?'))}"]
         for b in accel:
             ga = goals_of(bench, b).get(gid)
             row.append("—" if ga is None else f"{ga['figure']} ({met_text(ga['met'])})")

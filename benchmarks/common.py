@@ -708,7 +708,9 @@ GOAL_TEXT = {gid: text for gid, _, text in GOALS}
 
 def goal(gid: str, figure: str, met: bool | None, **extra: Any) -> dict[str, Any]:
     """One goal entry: ``{"id", "goal", "figure", "met", **extra}`` (``met`` None: not
-    measured; ``figure`` then says why)."""
+    measured; ``figure`` then says why). An ``extra`` ``measured`` date (UTC, as
+    :func:`machine_info`'s) stands for the file's in the goals table, where the figure comes
+    from rows measured before the file was written (e.g. ``--merge``)."""
     if gid not in GOAL_TEXT:
         raise ValueError(f"unknown goal id {gid!r}; valid: {sorted(GOAL_TEXT)}")
     return {"id": gid, "goal": GOAL_TEXT[gid], "figure": figure,
@@ -975,7 +977,9 @@ def _goals_third_party(r: dict[str, Any]) -> list[dict[str, Any]]:
             fig = (f"{sum(row['learner_success'] >= limit for row in runs)} of {len(runs)} "
                    "seeds (" + ", ".join(f"seed {row['seed']} {row['learner_success']:.3f}"
                                          for row in runs) + ")")
-        out.append(goal(f"third_party_{game}", fig, least >= limit, value=least))
+        dates = [row["measured"] for row in runs if row.get("measured")]
+        out.append(goal(f"third_party_{game}", fig, least >= limit, value=least,
+                        **({"measured": max(dates)} if dates else {})))
     return out
 
 

@@ -23,6 +23,7 @@ same navix env, and the two DoorKey variants with their labeller and one-hot obs
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -66,7 +67,7 @@ def run_game(game: str, smoke: bool, seed: int = 0) -> dict[str, Any]:
         "dfa_equivalent": d["dfa"]["equivalent"],
         "dfa_equivalent_until_accept": d["dfa"]["equivalent_until_accept"],
         "heldout_accuracy": d["dfa"]["heldout_accuracy"],
-        "algorithm": cfg.algorithm, "trace_stop": cfg.trace_stop,
+        "algorithm": cfg.algorithm, "dfa_options": cfg.dfa_options, "trace_stop": cfg.trace_stop,
         "env_steps": {r: d[r]["env_steps"] for r in ("expert", "learner")},
         "max_env_steps": {r: d[r]["max_env_steps"] for r in ("expert", "learner")},
         "stop_reason": {r: d[r]["stop_reason"] for r in ("expert", "learner")},
@@ -74,6 +75,12 @@ def run_game(game: str, smoke: bool, seed: int = 0) -> dict[str, Any]:
         "command": "python -m benchmarks.third_party " + " ".join(sys.argv[1:]),
         "measured": machine_info()["date"],
     }
+
+
+def _learner(run: dict[str, Any]) -> str:
+    """The DFA learner of a stored run, with its options where the run recorded any."""
+    opts = run.get("dfa_options") or {}
+    return run["algorithm"] + (f" (options `{json.dumps(opts, sort_keys=True)}`)" if opts else "")
 
 
 def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
@@ -123,7 +130,16 @@ def throughput(smoke: bool, rounds: int = 5) -> dict[str, Any]:
         per_round = sorted(a / b for a, b in zip(times[ref], ts, strict=True))
         out[k] = {"steps_per_s_median": n * steps / t["median"], "timing": t,
                   "vs_navix_per_round_median": per_round[len(per_round) // 2]}
-    return {"num_envs": n, "num_steps": steps, "rounds": rounds, "runs": out}
+    return {"num_envs": n, "num_steps": steps, "rounds": rounds, "runs": out,
+            "measured": machine_info()["date"]}
+
+
+def kept_throughput(stored: dict[str, Any]) -> dict[str, Any] | None:
+    """``stored``'s throughput, dated (``measured``: the stored file's date where the
+    throughput has none), for a result that keeps it under a later run's date."""
+    tp = stored.get("throughput")
+    date = stored.get("machine", {}).get("date", "?")
+    return None if tp is None else {"measured": date, **tp}
 
 
 def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
@@ -138,7 +154,7 @@ def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
     chosen = default if games is None else games
     rows = merge_runs([run_game(g, smoke or quick, s) for g in chosen for s in seeds], stored)
     if stored is not None and "doorkey" not in chosen:
-        tp = stored["throughput"]
+        tp = kept_throughput(stored)
     else:
         tp = throughput(smoke, 2 if quick else 5) if importlib.util.find_spec("navix") else None
     return {"quick": quick, "smoke": smoke, "runs": rows, "throughput": tp}
@@ -154,8 +170,10 @@ def merge_runs(rows: list[dict[str, Any]], stored: dict | None) -> list[dict[str
 
 def combine(stored: dict[str, Any], paths: list[Path]) -> dict[str, Any]:
     """The ``stored`` result with the game rows of the results at ``paths`` (runs into other
-    folders, e.g. seeds in parallel; later ones win); the throughput stays ``stored``'s."""
-    out = dict(stored)
+    folders, e.g. seeds in parallel; later ones win); the throughput stays ``stored``'s (with
+    its date). Without ``stored``'s name, machine, mode and goals: the writer gives them anew."""
+    out = {k: v for k, v in stored.items() if k not in ("name", "machine", "mode", "goals")}
+    out["throughput"] = kept_throughput(stored)
     for path in paths:
         out["runs"] = merge_runs(load_result(path)["runs"], out)
     return out
@@ -195,7 +213,7 @@ def markdown(result: dict[str, Any]) -> str:
     for r in result["runs"]:
         lines.append(f"\n- `{r['game']}` task `{r['task']}` (seed {r['seed']}, "
                      f"{r['logic']}): `{r['formula']}`; "
-                     f"DFA learner {r['algorithm']}, traces stopped at `{r['trace_stop']}`, "
+                     f"DFA learner {_learner(r)}, traces stopped at `{r['trace_stop']}`, "
                      f"{r['traces']['n_positive']} positive / {r['traces']['n_negative']} "
                      f"negative; command `{r['command']}`, measured {r.get('measured', '?')}.")
     lines += ["", *goal_lines(NAME, result)]
@@ -205,7 +223,8 @@ def markdown(result: dict[str, Any]) -> str:
                                    'installed: `pip install -e ".[envs]"`).'])
     lines += ["", f"Env steps/s, random actions, {tp['num_envs']} envs x {tp['num_steps']} "
               f"steps, auto-reset, compile excluded; median of {tp['rounds']} rounds taking "
-              "turns, and the per-round ratio to navix's own step:", ""]
+              f"turns, and the per-round ratio to navix's own step (measured "
+              f"{tp.get('measured', '?')}):", ""]
     lines.append(md_table(["env", "steps/s (median)", "vs navix's step (per round)"], [
         [k, f"{v['steps_per_s_median']:,.0f}", f"{v['vs_navix_per_round_median']:.2f}x"]
         for k, v in tp["runs"].items()]))

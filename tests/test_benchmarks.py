@@ -708,6 +708,11 @@ def test_third_party_markdown_renders_the_stored_runs():
     for r in data["runs"]:
         assert f"| {r['game']} / {r['task']} (seed {r['seed']}) |" in md
     assert "not measured" in third_party.markdown({**data, "throughput": None})
+    one = dict(data["runs"][0], algorithm="rpni", dfa_options={"sinks": True})
+    assert 'DFA learner rpni (options `{"sinks": true}`)' in third_party.markdown(
+        {**data, "runs": [one]})
+    assert "DFA learner rpni," in third_party.markdown(
+        {**data, "runs": [dict(one, dfa_options={})]})
 
 
 def test_third_party_seeds_merge_and_the_goal_asks_every_seed(monkeypatch):
@@ -739,6 +744,10 @@ def test_third_party_seeds_merge_and_the_goal_asks_every_seed(monkeypatch):
     assert {g["id"]: g for g in common._goals_third_party({"runs": low})}[
         "third_party_doorkey"]["met"] is False
     assert by["third_party_minatar-breakout"]["met"] is False
+    assert "measured" not in by["third_party_doorkey"]  # no row dated: the file's date
+    dated = [dict(row, measured=f"2026-12-0{i + 1} 00:00 UTC") for i, row in enumerate(got)]
+    by = {g["id"]: g for g in common._goals_third_party({"runs": dated})}
+    assert by["third_party_doorkey"]["measured"] == "2026-12-03 00:00 UTC"  # its latest row
 
 
 def test_third_party_combine_takes_the_rows_of_parallel_runs(tmp_path):
@@ -751,7 +760,8 @@ def test_third_party_combine_takes_the_rows_of_parallel_runs(tmp_path):
         return {"game": game, "seed": seed, "learner_success": success}
 
     stored = {"runs": [row("doorkey", 0, 0.99), row("minatar-breakout", 0, 0.0)],
-              "throughput": {"kept": True}}
+              "throughput": {"kept": True}, "name": "third_party", "mode": "full",
+              "machine": {"date": "2026-01-02 03:04 UTC"}, "goals": []}
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     write_json(a, {"name": "third_party", "runs": [row("minatar-breakout", 1, 0.5),
                                                    row("minatar-breakout", 0, 0.7)],
@@ -759,7 +769,8 @@ def test_third_party_combine_takes_the_rows_of_parallel_runs(tmp_path):
     write_json(b, {"name": "third_party", "runs": [row("minatar-breakout", 1, 0.96)],
                    "throughput": None})
     got = third_party.combine(stored, [a, b])
-    assert got["throughput"] == {"kept": True}
+    assert got["throughput"] == {"kept": True, "measured": "2026-01-02 03:04 UTC"}
+    assert not {"name", "machine", "mode", "goals"} & set(got)  # the writer gives them anew
     assert [(r["game"], r["seed"], r["learner_success"]) for r in got["runs"]] == [
         ("doorkey", 0, 0.99), ("minatar-breakout", 0, 0.7), ("minatar-breakout", 1, 0.96)]
     assert stored["runs"][1]["learner_success"] == 0.0  # the stored result is not changed
