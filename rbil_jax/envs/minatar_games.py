@@ -38,7 +38,7 @@ half; and ``right_then_left``, the mirror.
 continues to acceptance goes to a rejecting sink. The expert's wall does not refill, so no
 expert episode shows the wrong half, then the other, then the wrong one again; plain RPNI then
 folds "the wrong half first" into the initial state, a bolt that never penalises the wrong
-half (see benchmarks/RESULTS.md for what that costs the learner).
+half.
 """
 
 from __future__ import annotations
@@ -161,8 +161,8 @@ def presets() -> dict[str, Any]:
     the expert ``breakout-bullets``'s; the learner PureJaxRL's MinAtar config (64 envs x 128
     steps, 8 minibatches, lr 5e-3, ReLU 64 x 64) with one head per DFA state and the
     count-based novelty bonus (:class:`~rbil_jax.learners.novelty.Novelty`, coef 1): without
-    it PPO settles, on some seeds for all of its steps, on a policy that breaks about 25
-    bricks and loses the ball before either half is clear."""
+    it PPO can settle, for all of its steps, on a policy that loses the ball before either
+    half is clear."""
     from rbil_jax.learners.networks import Network
     from rbil_jax.learners.novelty import Novelty
     from rbil_jax.learners.presets import PRESETS
