@@ -29,6 +29,8 @@ from rbil_jax.learners.ppo import (
     lr_schedule,
     make_train,
     permutation,
+    polish_step,
+    reg_scale,
     restart_adam,
     run_updates,
 )
@@ -203,13 +205,24 @@ def test_restart_adam_zeroes_the_moments_only_where_asked():
 def test_polish_phase_sharpens_the_policy():
     """With a strong entropy bonus and uniform term, a polishing phase with
     ``Polish.reg_scale=0`` ends with a lower entropy than the same run without it; until the
-    phase starts the regularisation is the same (both runs' first update matches)."""
+    phase starts the regularisation and the learning rate are the same, step for step (and
+    both runs' first update matches; later ones drift apart by rounding, the two programs
+    being compiled differently, so only the schedules are compared exactly)."""
     env = toy_env()
     strong = TOY.replace(ent_coef=0.3, uniform_coef=0.3, anneal_lr=False)
     kept = train_fn(strong, env)(KEY0).metrics["entropy"]
-    polish = strong.replace(polish=Polish(share=0.5, lr=strong.lr, reg_scale=0.0))
+    polish = strong.replace(polish=Polish(share=0.5, lr=strong.lr / 2, reg_scale=0.0))
     polished = train_fn(polish, env)(KEY0).metrics["entropy"]
-    np.testing.assert_allclose(kept[:15], polished[:15], rtol=1e-5)
+    np.testing.assert_allclose(kept[:1], polished[:1], rtol=1e-5)
+    steps = jnp.arange(polish.num_updates * polish.update_epochs * polish.num_minibatches)
+    start = polish_step(polish)
+    assert 0 < start < len(steps)
+    scale = np.asarray(jax.vmap(lambda t: reg_scale(polish, t))(steps))
+    lr = np.asarray(jax.vmap(lr_schedule(polish))(steps))
+    assert (scale[:start] == 1.0).all() and (scale[start:] == 0.0).all()
+    np.testing.assert_array_equal(lr[:start], np.float32(strong.lr))
+    np.testing.assert_array_equal(lr[start:], np.float32(strong.lr / 2))
+    assert reg_scale(strong, steps[-1]) == 1.0 and lr_schedule(strong) == strong.lr
     assert float(polished[-1]) < float(kept[-1]) - 0.2, (kept[-1], polished[-1])
 
 
