@@ -40,3 +40,17 @@ def test_readme_quick_start_is_two_commands():
         assert len(after) == 1, f"{marker}: quick start must be exactly one command line"
     main_cmd = text.split("<!-- main-command -->", 1)[1].split("```", 2)[1]
     assert "rbil run sapientino" in main_cmd
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "notebooks").glob("*.ipynb")), ids=lambda p: p.name)
+def test_notebooks_are_valid_nbformat_with_cell_ids(path):
+    """Every notebook validates as stored (nbformat >= 4.5 wants an ``id`` on every cell;
+    ``nbformat.read`` would add missing ones silently, with a warning that becomes an error)."""
+    import json
+
+    import nbformat
+
+    raw = json.loads(path.read_text())
+    assert (raw["nbformat"], raw["nbformat_minor"]) >= (4, 5)
+    assert all("id" in cell for cell in raw["cells"]), path.name
+    nbformat.validate(raw)
