@@ -313,13 +313,31 @@ def stored_result(name: str, smoke: bool, row_keys: tuple[str, ...] = ()) -> dic
     return data
 
 
+#: the keys :func:`write_result` adds to a result
+WRITER_KEYS = ("name", "machine", "mode", "goals")
+
+
+def without_writer_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (a stored result) without the :data:`WRITER_KEYS`, as a benchmark's ``run``
+    returns it: what :func:`write_result` writes anew."""
+    return {k: v for k, v in data.items() if k not in WRITER_KEYS}
+
+
 def load_result(path: Path) -> dict[str, Any]:
     """A result file written by :func:`write_result` (e.g. a run's into another folder, for a
-    ``--combine``), without what :func:`write_result` adds (name, machine, mode, goals)."""
+    ``--combine``), without what :func:`write_result` adds (:data:`WRITER_KEYS`)."""
     from rbil_jax.io import read_json
 
-    data = read_json(path)
-    return {k: v for k, v in data.items() if k not in ("name", "machine", "mode", "goals")}
+    return without_writer_keys(read_json(path))
+
+
+def write_combined(name: str, result: dict[str, Any], markdown: str,
+                   smoke: bool | None = None) -> Path:
+    """:func:`write_result` for a ``--combine`` of result files: the recorded command keeps
+    its options and shows every other argument (a file of some machine's folder) as
+    :data:`REDACTED`; each combined row keeps its own run's command."""
+    sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
+    return write_result(name, result, markdown, smoke=smoke)
 
 
 def repeat_timing(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1) -> dict[str, float]:

@@ -44,7 +44,6 @@ effort was not chosen on (:data:`HELD_OUT`).
 from __future__ import annotations
 
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -54,7 +53,6 @@ from benchmarks.common import (
     LSTAR_MAX_STATES,
     NOISY_LABELS,
     NOISY_TIMING_TRACES,
-    REDACTED,
     UNNAMED_SUCCESS_LEARNER,
     bench_parser,
     load_result,
@@ -65,6 +63,7 @@ from benchmarks.common import (
     results_dir,
     stored_result,
     word,
+    write_combined,
     write_result,
 )
 
@@ -667,9 +666,7 @@ def main() -> None:
         result = stored_result(NAME, a.smoke)
         for path in a.combine:
             result = merge(load_result(path), result)
-        # the recorded command names no machine's folders (each row keeps its run's command)
-        sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
-        write_result(NAME, result, markdown(result), smoke=a.smoke)
+        write_combined(NAME, result, markdown(result), smoke=a.smoke)
         print(markdown(result))
         return
     result = run(a.quick, a.smoke, a.games, a.seeds, a.cache, a.learner_success,

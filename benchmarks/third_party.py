@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import (
-    REDACTED,
     bench_parser,
     goal_lines,
     load_result,
@@ -38,6 +37,8 @@ from benchmarks.common import (
     md_table,
     stored_result,
     timing_summary,
+    without_writer_keys,
+    write_combined,
     write_result,
 )
 
@@ -172,7 +173,7 @@ def combine(stored: dict[str, Any], paths: list[Path]) -> dict[str, Any]:
     """The ``stored`` result with the game rows of the results at ``paths`` (runs into other
     folders, e.g. seeds in parallel; later ones win); the throughput stays ``stored``'s (with
     its date). Without ``stored``'s name, machine, mode and goals: the writer gives them anew."""
-    out = {k: v for k, v in stored.items() if k not in ("name", "machine", "mode", "goals")}
+    out = without_writer_keys(stored)
     out["throughput"] = kept_throughput(stored)
     for path in paths:
         out["runs"] = merge_runs(load_result(path)["runs"], out)
@@ -249,9 +250,7 @@ def main() -> None:
         if stored is None:
             p.error("--combine needs a stored result to merge into")
         result = combine(stored, a.combine)
-        # the recorded command names no machine's folders (each row keeps its run's command)
-        sys.argv = sys.argv[:1] + [x if x.startswith("-") else REDACTED for x in sys.argv[1:]]
-        write_result(NAME, result, markdown(result), smoke=a.smoke)
+        write_combined(NAME, result, markdown(result), smoke=a.smoke)
         print(markdown(result))
         return
     stored = stored_result(NAME, a.smoke, row_keys=("runs",)) if a.merge else None

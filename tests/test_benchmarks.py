@@ -776,6 +776,21 @@ def test_third_party_combine_takes_the_rows_of_parallel_runs(tmp_path):
     assert stored["runs"][1]["learner_success"] == 0.0  # the stored result is not changed
 
 
+def test_a_combined_result_records_its_command_without_the_files_paths(tmp_path, monkeypatch):
+    """``write_combined`` writes the result with a fresh machine block whose command keeps the
+    options and hides every file argument (some machine's folders) as ``REDACTED``."""
+    monkeypatch.setenv("RBIL_BENCH_RESULTS_DIR", str(tmp_path))
+    monkeypatch.setattr(sys, "argv", ["third_party.py", "--combine", "/home/me/a/x.json",
+                                      "/scratch/b/x.json"])
+    path = common.write_combined("third_party", {"runs": [], "throughput": None}, "## t",
+                                 smoke=False)
+    data = json.loads(path.read_text())
+    cmd = data["machine"]["command"]
+    assert cmd.endswith(f"--combine {common.REDACTED} {common.REDACTED}"), cmd
+    assert "/home/me" not in path.read_text() and "/scratch" not in path.read_text()
+    assert common.without_writer_keys(data) == {"runs": [], "throughput": None}
+
+
 def _noisy_row(game, seed, noise, learner, eq, stability=None, until_accept=True):
     conf = None if stability is None else {"stability": stability, "cv_accuracy": 0.9,
                                            "until_accept": until_accept}

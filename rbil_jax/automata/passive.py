@@ -345,8 +345,9 @@ def rpni(apta: APTA, sinks: bool = False) -> tuple[np.ndarray, np.ndarray, dict[
     mg = _Merger(apta)
     lab, rep = mg.label, mg.rep
     red, red_set = [0], {0}
-    sink = _add_sink(mg) if sinks else -1
+    sink = -1
     if sinks:
+        sink = _add_sink(mg)
         red_set.add(sink)  # a state, never blue; tried for no merge but the dead blues'
     attempts = 0
     while True:
