@@ -589,7 +589,8 @@ NOISY_MAXSAT_TIME_S = 30.0
 NOISY_TIMING_TRACES = 1000  # the traces of that timing
 NOISY_SEEDS = 3  # seeds per game the equivalence goals ask for
 #: noisy_learning's labels of its noise-tolerant learners
-NOISY_LABELS = ("maxsat (MDL)", "maxsat (noise bound)", "edsm_noisy", "lstar (vote)")
+NOISY_LABELS = ("maxsat (MDL)", "maxsat (MDL, sinks)", "maxsat (noise bound)", "edsm_noisy",
+                "lstar (vote)")
 #: the DFA learner of a noisy_learning learner-success row that names none (rows before the
 #: learner was recorded)
 UNNAMED_SUCCESS_LEARNER = "maxsat (MDL)"
@@ -599,14 +600,19 @@ UNNAMED_SUCCESS_LEARNER = "maxsat (MDL)"
 def noisy_learner(game: str) -> str:
     """The noisy_learning label of the learner the equivalence and learner-success goals judge
     on ``game``: the game's default learner in its noise-tolerant form
-    (:func:`rbil_jax.automata.learn.noise_tolerant`; MaxSAT by MDL, the noise rate unknown)."""
+    (:func:`rbil_jax.automata.learn.noise_tolerant`; MaxSAT by MDL, the noise rate unknown),
+    with the game's DFA options that form takes (``sinks``), as ``rbil run GAME --algorithm
+    maxsat`` learns."""
     from rbil_jax.automata.learn import noise_tolerant
-    from rbil_jax.pipeline.config import LEARNING_DEFAULTS
+    from rbil_jax.pipeline.config import LEARNING_DEFAULTS, ImitationConfig
     from rbil_jax.pipeline.games import get_game
 
     d = {**LEARNING_DEFAULTS, **get_game(game).defaults}
     alg, oracle = noise_tolerant(d["algorithm"], d["oracle"])
-    return {"maxsat": "maxsat (MDL)", "lstar": f"lstar ({oracle})"}.get(alg, alg)
+    if alg == "maxsat":
+        sinks = ImitationConfig(game=game, algorithm=alg).dfa_options.get("sinks", False)
+        return "maxsat (MDL, sinks)" if sinks else "maxsat (MDL)"
+    return f"lstar ({oracle})" if alg == "lstar" else alg
 
 
 def _at_least(limits: dict[str, float]) -> str:

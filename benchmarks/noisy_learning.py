@@ -7,12 +7,14 @@ default ``<results>/cache``). Each label is then flipped with probability ``p`` 
 the pipeline's ``label_noise``, seeded by the run's seed), and every learner learns from the
 same set:
 
-* ``maxsat`` with ``noise=None`` (minimum description length) and with the noise bound
-  ``noise = 1.1 p`` (a user who knows roughly how noisy the labels are), each with a time limit;
+* ``maxsat`` with ``noise=None`` (minimum description length; also with ``sinks``, Breakout's
+  default) and with the noise bound ``noise = 1.1 p`` (a user who knows roughly how noisy the
+  labels are), each with a time limit;
 * ``edsm_noisy`` (the noise-tolerant merge test, default tolerance and alpha);
 * L* with the vote oracle (``oracle="vote"``, the noise bound ``1.1 p``);
-* the exact learners RPNI, EDSM, SAT and L* (the game's default oracle), which refuse a set with
-  conflicting labels: the table shows what each does (the error, or its states).
+* the exact learners RPNI (also with ``sinks``), EDSM, SAT and L* (the game's default oracle),
+  which refuse a set with conflicting labels: the table shows what each does (the error, or its
+  states).
 
 A learned DFA is judged as the pipeline judges it: equivalent to the true DFA up to the first
 acceptance (:func:`rbil_jax.automata.dfa.stop_at_accept`) over the symbols the traces and the
@@ -82,12 +84,14 @@ def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
     lstar = {"oracle": cfg.oracle, "max_states": LSTAR_MAX_STATES}
     return [
         ("maxsat (MDL)", "maxsat", {"time_limit": MAXSAT_BUDGET_S}),
+        ("maxsat (MDL, sinks)", "maxsat", {"time_limit": MAXSAT_BUDGET_S, "sinks": True}),
         ("maxsat (noise bound)", "maxsat",
          {"noise": round(NOISE_BOUND_FACTOR * p, 4), "time_limit": MAXSAT_BUDGET_S}),
         ("edsm_noisy", "edsm_noisy", {}),
         ("lstar (vote)", "lstar", {"oracle": "vote", "noise": round(NOISE_BOUND_FACTOR * p, 4),
                                    "max_states": LSTAR_MAX_STATES}),
         ("rpni", "rpni", {}),
+        ("rpni (sinks)", "rpni", {"sinks": True}),
         ("edsm", "edsm", {}),
         ("sat", "sat", {"max_states": SAT_MAX_STATES}),
         (f"lstar ({cfg.oracle})", "lstar", lstar),
@@ -395,7 +399,7 @@ def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
 
 
 #: the tables' column order: the exact learners, then the noise-tolerant ones
-COLUMNS = ("rpni", "edsm", "sat", "lstar (the game's oracle)", *NOISY_LABELS)
+COLUMNS = ("rpni", "rpni (sinks)", "edsm", "sat", "lstar (the game's oracle)", *NOISY_LABELS)
 
 
 def _row_order(x: dict[str, Any]) -> tuple:
@@ -657,7 +661,8 @@ def main() -> None:
                    help="only merge these results (e.g. of parallel runs into other folders, "
                         "later ones winning) into the stored one, and write it")
     a = p.parse_args()
-    known = {*NOISY_LABELS, "rpni", "edsm", "sat", *(f"lstar ({o})" for o in ORACLES)}
+    known = {*NOISY_LABELS, "rpni", "rpni (sinks)", "edsm", "sat",
+             *(f"lstar ({o})" for o in ORACLES)}
     if a.learners and set(a.learners) - known:
         p.error(f"unknown --learners {sorted(set(a.learners) - known)}; valid: {sorted(known)}")
     if a.success_learner is not None and a.success_learner not in NOISY_LABELS:

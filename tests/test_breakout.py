@@ -609,3 +609,30 @@ def test_every_episode_is_a_feasible_word(name):
     assert events > 0 and accepts_symbols(f, words).all()
     assert not accepts_symbols(f, [(2, 0, 2), (1, 2, 1), (3,)]).any()
     assert accepts_symbols(f, [(), (4, 0, 1, 2), (1, 2, 4)]).all()
+
+
+def test_the_game_learns_its_bolt_with_sinks():
+    """The game's DFA learner is RPNI with ``sinks``, and its noise-tolerant form (maxsat)
+    takes them too; on the words the expert env gives (each column emptied once) the DFA
+    learned is the task's up to its first acceptance, "c1 first" a failure."""
+    from itertools import permutations
+
+    from rbil_jax.automata.dfa import equivalent, stop_at_accept
+    from rbil_jax.automata.learn import learn_dfa
+    from rbil_jax.automata.traces import TraceSet
+    from rbil_jax.pipeline.config import ImitationConfig
+    from rbil_jax.pipeline.stages import learner_options
+
+    assert learner_options(ImitationConfig(game="breakout")) == {"algorithm": "rpni",
+                                                                 "sinks": True}
+    assert learner_options(ImitationConfig(game="breakout", algorithm="maxsat",
+                                           label_noise=0.1)) == {"algorithm": "maxsat",
+                                                                 "sinks": True}
+    cols = [{"c0"}, {"c1"}, {"c2"}]
+    words = [list(w[:k]) for w in permutations(cols) for k in range(4)]
+    ts = TraceSet(("c0", "c1", "c2"), [w for w in words if w == cols],
+                  [w for w in words if w != cols], drop_empty=True)
+    dfa = learn_dfa(ts, **learner_options(ImitationConfig(game="breakout")))
+    true = B.TASKS[B.DEFAULT_TASK].dfa()
+    assert equivalent(stop_at_accept(dfa), stop_at_accept(true))[0]
+    assert not dfa.accepts([{"c1"}, {"c0"}, {"c1"}, {"c2"}])

@@ -23,7 +23,9 @@ CONFIGS = [
     ("rpni", {}),
     ("rpni", {"sinks": True}),
     ("edsm", {}),
+    ("edsm", {"sinks": True}),
     ("sat", {}),
+    ("sat", {"sinks": True}),
     ("lstar", {"oracle": "open"}),
     ("lstar", {"oracle": "closed"}),
     ("lstar", {"oracle": "hybrid", "passive": "rpni"}),
@@ -544,6 +546,41 @@ def test_rpni_sinks_fail_a_prefix_no_trace_continues_to_acceptance():
     assert is_sink(sunk)[int(sunk.transitions[0, 2])]
     with pytest.raises(ValueError, match="sinks must be a bool"):
         learn_dfa(ts, "rpni", sinks="yes")
+
+
+ABC = ("c0", "c1", "c2")
+
+
+def test_sinks_fail_a_column_out_of_order_for_every_passive_learner():
+    """Breakout's data (each column emptied at most once; success only for c0, c1, c2 in
+    order): the smallest DFAs send "c1 first" back to the start, which only a word with c1
+    twice tells apart; with ``sinks`` every passive learner sends it to failure, exact or
+    with conflicting labels, and the DFA is the task's up to its first acceptance."""
+    from rbil_jax.automata.dfa import stop_at_accept
+    from rbil_jax.automata.logic import compile_ldlf
+    from rbil_jax.envs.breakout import left_to_right_formula
+
+    c0, c1, c2 = ({"c0"}, {"c1"}, {"c2"})
+    words = [list(w[:k]) for w in itertools.permutations([c0, c1, c2]) for k in range(4)]
+    pos = [w for w in words if w == [c0, c1, c2]]
+    neg = [w for w in words if w != [c0, c1, c2]]
+    true = compile_ldlf(left_to_right_formula(3), ABC)
+    exact = TraceSet(ABC, pos, neg, drop_empty=True)
+    noisy = TraceSet(ABC, pos * 40 + [[c1]], neg * 40 + [[c0, c1, c2]], drop_empty=True,
+                     conflicts="keep")
+    twice = [c1, c0, c1, c2]
+    for ts, learners in ((exact, ["rpni", "edsm", "sat"]), (noisy, ["maxsat", "edsm_noisy"])):
+        for alg in learners:
+            plain, sunk = learn_dfa(ts, alg), learn_dfa(ts, alg, sinks=True)
+            assert not sunk.accepts(twice), alg
+            assert equivalent(stop_at_accept(sunk), stop_at_accept(true))[0], alg
+            if alg in ("rpni", "sat", "maxsat"):
+                assert plain.accepts(twice), alg  # the loophole the option closes
+    for alg in ("sat", "maxsat", "edsm", "edsm_noisy"):
+        with pytest.raises(ValueError, match="sinks must be a bool"):
+            learn_dfa(exact, alg, sinks=1)
+    with pytest.raises(ValueError, match="unknown options"):
+        learn_dfa(exact, "lstar", sinks=True)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -288,3 +288,61 @@ def test_options_are_checked_even_when_there_is_nothing_to_learn():
         learn_dfa(empty, "edsm_noisy", tolerance=2)
     dfa, info = learn_dfa(empty, "maxsat", return_info=True)
     assert dfa.n_states == 1 and info["n_overruled"] == 1
+
+
+# ------------------------------------------------------------------ sinks after learning
+def _taken(table: np.ndarray, data: dict) -> set[tuple[int, int]]:
+    """The transitions some prefix of some word takes (a plain walk)."""
+    out = set()
+    for w in data:
+        s = 0
+        for a in w:
+            out.add((s, int(a)))
+            s = int(table[s, a])
+    return out
+
+
+def _live(table: np.ndarray, acc: np.ndarray) -> set[int]:
+    """States from which an accepting state is reachable (a plain search from each)."""
+    def reaches(q: int) -> bool:
+        seen, stack = {q}, [q]
+        while stack:
+            s = stack.pop()
+            if acc[s]:
+                return True
+            for t in table[s]:
+                if int(t) not in seen:
+                    seen.add(int(t))
+                    stack.append(int(t))
+        return False
+    return {q for q in range(len(acc)) if reaches(q)}
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(counted, st.integers(1, 3), st.data())
+def test_sink_ties_never_overrule_more_and_stop_at_a_fixpoint(data, n, draw):
+    """Checked against plain walks of the words: the costs before and after; transitions no
+    word takes go to the sink; and no transition a word takes into a live state could go to
+    the sink without overruling more (the fixpoint)."""
+    from rbil_jax.automata.passive import sink_ties
+
+    table = np.array(draw.draw(st.lists(st.integers(0, n - 1), min_size=2 * n, max_size=2 * n)),
+                     np.int32).reshape(n, 2)
+    acc = np.array(draw.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    res = sink_ties(apta_of(data), table, acc)
+    t, a = res.table, res.accepting
+    assert t.shape == (n + 1, 2) and (t[n] == n).all() and not a[n]
+    np.testing.assert_array_equal(a[:n], acc)
+    assert res.cost_before == cost_of(table, data, acc)
+    assert res.cost == cost_of(t, data, a) <= res.cost_before
+    taken, live = _taken(t, data), _live(t, a)
+    for q in range(n):
+        for s in range(2):
+            if (q, s) not in _taken(table, data):
+                assert t[q, s] == n  # no evidence: the sink
+            elif (q, s) in taken and int(t[q, s]) in live:
+                moved = t.copy()
+                moved[q, s] = n
+                assert cost_of(moved, data, a) > res.cost
+    assert res.untaken == sum(int(table[q, s]) != n for q in range(n) for s in range(2)
+                              if (q, s) not in _taken(table, data))

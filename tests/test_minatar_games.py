@@ -137,7 +137,7 @@ def test_variants_differ_and_registration_validates():
 def test_the_game_learns_with_rpni_sinks_unless_told_otherwise():
     """The game's DFA learner is RPNI with ``sinks`` (its expert never shows the wrong half,
     then the other, then the wrong one again); the user's options go over the game's, and
-    another learner gets none of them."""
+    another learner gets those it takes (L*: none)."""
     from rbil_jax.automata.learn import learn_dfa
     from rbil_jax.automata.traces import TraceSet
     from rbil_jax.pipeline.config import ImitationConfig
@@ -147,7 +147,12 @@ def test_the_game_learns_with_rpni_sinks_unless_told_otherwise():
     assert learner_options(cfg) == {"algorithm": "rpni", "sinks": True}
     assert ImitationConfig(game="minatar-breakout", dfa_options={"sinks": False}).dfa_options \
         == {"sinks": False}
-    assert ImitationConfig(game="minatar-breakout", algorithm="edsm").dfa_options == {}
+    assert ImitationConfig(game="minatar-breakout", algorithm="edsm").dfa_options \
+        == {"sinks": True}
+    assert ImitationConfig(game="minatar-breakout", algorithm="lstar").dfa_options == {}
+    assert ImitationConfig(game="minatar-breakout", algorithm="maxsat", label_noise=0.1,
+                           dfa_options={"time_limit": 5}).dfa_options \
+        == {"sinks": True, "time_limit": 5}
     L, R = {"left_clear"}, {"right_clear"}
     # what the expert's episodes show: the task, or a wrong first half and then the other
     ts = TraceSet(mg.FLUENTS, [[L, R]], [[], [L], [R], [R, L]])

@@ -48,6 +48,7 @@ from rbil_jax.automata.passive import (
     edsm,
     rpni,
     sat_identify,
+    sink_ties,
 )
 from rbil_jax.automata.traces import TraceSet, _names, random_walks
 
@@ -62,11 +63,12 @@ NOISY = ("edsm_noisy", "maxsat")
 UNSEEN = ("self", "sink")
 _OPTIONS = {
     "rpni": {"sinks"},
-    "edsm": set(),
-    "sat": {"solver", "max_states", "clique"},
+    "edsm": {"sinks"},
+    "sat": {"solver", "max_states", "clique", "sinks"},
     "lstar": {"max_rounds", "max_states", "solver", "clique", "noise", "alpha"},
-    "maxsat": {"noise", "max_states", "time_limit", "solver", "clique", "random_walks", "seed"},
-    "edsm_noisy": {"tolerance", "alpha"},
+    "maxsat": {"noise", "max_states", "time_limit", "solver", "clique", "random_walks", "seed",
+               "sinks"},
+    "edsm_noisy": {"tolerance", "alpha", "sinks"},
 }
 _LSTAR_OWN = ("max_rounds", "max_states")  # L*'s; the rest go to the hybrid's SAT model
 _VOTE_OPTIONS = ("noise", "alpha")  # the vote oracle's (TraceSet.voted)
@@ -89,9 +91,23 @@ def _passive_on(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     if name == "rpni":
         return rpni(apta, **options)
-    if name == "edsm":
-        return edsm(apta)
-    return sat_identify(apta, **options)
+    own = {k: v for k, v in options.items() if k != "sinks"}
+    table, acc, info = edsm(apta) if name == "edsm" else sat_identify(apta, **own)
+    return _with_sinks(apta, table, acc, info, options.get("sinks", False))
+
+
+def _with_sinks(apta: Any, table: np.ndarray, acc: np.ndarray, info: dict[str, Any],
+                sinks: bool) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """The learner's ``(table, acc, info)``, with ``sinks`` after
+    :func:`~rbil_jax.automata.passive.sink_ties` (``info["sinks_redirected"]``; a ``cost``
+    in ``info`` becomes the new one)."""
+    if not sinks:
+        return table, acc, info
+    res = sink_ties(apta, table, acc)
+    info = {**info, "sinks_redirected": len(res.redirected), "sinks_untaken": res.untaken}
+    if "cost" in info:
+        info["cost"] = res.cost
+    return res.table, res.accepting, info
 
 
 def _complete_local(table: np.ndarray, acc: np.ndarray, unseen: str) -> tuple[np.ndarray, Any]:
@@ -164,8 +180,10 @@ def learn_dfa(
       passive: the passive learner behind ``oracle="hybrid"``: ``"rpni" | "edsm" | "sat"``.
       unseen: ``"sink"`` or ``"self"``: where symbols absent from the data lead.
       return_info: also return a JSON-ready info dict (algorithm, time, states, queries...).
-      **options: ``rpni``: ``sinks`` (bool, default false: a prefix that no trace continues
-        to acceptance goes to a rejecting sink, :func:`~rbil_jax.automata.passive.rpni`);
+      **options: ``sinks`` (bool, default false) for every learner but L*: a prefix after
+        which the traces are all negative goes to a rejecting sink (``rpni`` while merging,
+        :func:`~rbil_jax.automata.passive.rpni`; the others after learning,
+        :func:`~rbil_jax.automata.passive.sink_ties`, never overruling more traces);
         ``sat``: ``solver`` (pysat name, default ``"cadical153"``), ``max_states``,
         ``clique`` (bool); ``lstar``: ``max_rounds``, ``max_states``, and with
         ``oracle="hybrid", passive="sat"`` also ``solver`` and ``clique``, which go to the
@@ -318,6 +336,24 @@ def noise_tolerant(algorithm: str, oracle: Any = None) -> tuple[str, Any]:
     return "maxsat", oracle
 
 
+def learner_takes(algorithm: str, oracle: Any = None, passive: str = "rpni") -> frozenset[str]:
+    """The names of the ``**options`` :func:`learn_dfa` takes with ``algorithm`` (and for L*,
+    ``oracle`` and ``passive``).
+
+    Raises:
+      ValueError: an unknown ``algorithm``.
+    """
+    _check_choice("algorithm", algorithm, ALGORITHMS)
+    if algorithm != "lstar":
+        return frozenset(_OPTIONS[algorithm])
+    names = set(_LSTAR_OWN)
+    if oracle == "vote":
+        names |= set(_VOTE_OPTIONS)
+    if oracle == "hybrid" and passive == "sat":
+        names |= set(_SAT_OPTIONS)
+    return frozenset(names)
+
+
 def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, Any]) -> None:
     """Check :func:`learn_dfa`'s ``algorithm``, ``oracle``, ``passive`` and ``**options``
     (names, and the values of the noise-tolerant learners' and the vote oracle's options)
@@ -337,7 +373,7 @@ def check_options(algorithm: str, oracle: Any, passive: str, options: dict[str, 
         raise ValueError(
             f"unknown options {sorted(bad)} for {algorithm!r}; valid: {sorted(_OPTIONS[algorithm])}"
         )
-    if algorithm == "rpni" and not isinstance(options.get("sinks", False), bool):
+    if not isinstance(options.get("sinks", False), bool):
         raise ValueError(f"sinks must be a bool, got {options['sinks']!r}")
     if algorithm == "maxsat":
         _check_search_args(options.get("noise"), options.get("max_states"),
@@ -575,6 +611,7 @@ def _learn_noisy(
                 options.get("solver", "g3"), options.get("clique", True),
                 total=len(walks) or None, incumbent=None if walks else incumbent,
                 hard_above=heavy if walks else None)
+        table, acc, extra = _with_sinks(apta, table, acc, extra, options.get("sinks", False))
         info.update(extra)
     info["raw_states"] = int(table.shape[0])
     dfa = _expand(table, acc, alphabet, fl, unseen, traces.drop_empty)

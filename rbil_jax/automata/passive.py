@@ -440,6 +440,126 @@ def edsm(apta: APTA) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------------------------
+# sinks after a learner: ties go to a rejecting sink
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SinkTies:
+    """What :func:`sink_ties` returns: ``table`` int32[n + 1, m] (row ``n`` the appended
+    rejecting sink, looping on every symbol), ``accepting`` bool[n + 1], ``redirected`` (the
+    transitions some trace takes that were sent to the sink, ``(state, symbol)`` in the order
+    decided), ``untaken`` (how many transitions no trace takes were sent there) and the label
+    weight the DFA overrules before and after (``cost_before``, ``cost``: never higher)."""
+
+    table: np.ndarray
+    accepting: np.ndarray
+    redirected: list[tuple[int, int]]
+    untaken: int
+    cost_before: int
+    cost: int
+
+
+def _levels(apta: APTA) -> list[tuple[int, int]]:
+    """The node ranges ``[a, b)`` of the APTA's depths 0, 1, ... (shortlex order numbers the
+    nodes level by level, and the parents are non-decreasing in node order)."""
+    out = [(0, 1)]
+    while True:
+        lo, hi = out[-1]
+        a, b = (int(i) for i in np.searchsorted(apta.parent, [lo, hi], side="left"))
+        if a >= b:
+            return out
+        out.append((a, b))
+
+
+def _node_states(apta: APTA, table: np.ndarray, levels: list[tuple[int, int]]) -> np.ndarray:
+    """``int64[N]``: the state of ``table`` each APTA node's word reaches from state 0."""
+    st = np.zeros(apta.n_nodes, np.int64)
+    for a, b in levels[1:]:
+        st[a:b] = table[st[apta.parent[a:b]], apta.parent_sym[a:b]]
+    return st
+
+
+def _label_weights(apta: APTA) -> tuple[np.ndarray, np.ndarray]:
+    """``(pos, neg)`` int64[N]: each node's positive and negative label weight."""
+    if apta.counts is not None:
+        return apta.counts[:, 0], apta.counts[:, 1]
+    return (apta.label == 1).astype(np.int64), (apta.label == 0).astype(np.int64)
+
+
+def _dead_states(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
+    """``bool[n]``: the states from which no accepting state is reachable."""
+    live = np.asarray(accepting, bool).copy()
+    while True:
+        grown = live | live[table].any(axis=1)
+        if (grown == live).all():
+            return ~live
+        live = grown
+
+
+def sink_ties(apta: APTA, table: np.ndarray, accepting: np.ndarray) -> SinkTies:
+    """Send to a rejecting sink every transition after which the traces are (best explained
+    as) all negative: such a prefix fails for good, instead of going wherever the learner
+    happened to put it.
+
+    A learner's DFA is one of many that fit the data equally well. Where its transition
+    ``q -a->`` carries only traces that end up negative (or positives it overrules anyway),
+    leading to a sink fits them as well and says "nothing after this succeeds", as RPNI's
+    ``sinks`` option does while merging. A transition no trace takes carries no evidence at
+    all and goes to the sink too (a merging learner leaves it undefined, which ``learn_dfa``
+    completes with the sink by default). The others are tried one at a time, in the shortlex
+    order of the first APTA node that takes each (the node states recomputed after each
+    change): one is redirected when the positive weight of the APTA subtrees entered through
+    it is at most the weight the DFA overrules there; after a redirection every transition is
+    tried again, so the result is a fixpoint (no transition some trace takes into a state that
+    can still accept could go to the sink without overruling more). Those already into a
+    state that cannot accept are left alone.
+
+    Args:
+      apta: the learner's APTA (with ``counts``: weighted labels; else its labels).
+      table: ``int[n, m]``, the learner's table (``-1`` entries: to the sink); it must take
+        every APTA edge to a state (the learners' tables do).
+      accepting: ``bool[n]``.
+
+    Returns:
+      A :class:`SinkTies`. Its table gets right every label the input table got right (with
+      exact labels: every trace).
+    """
+    n, m = np.shape(table)
+    t = np.vstack([np.where(np.asarray(table) < 0, n, table), np.full((1, m), n)]).astype(np.int64)
+    acc = np.append(np.asarray(accepting, bool), False)
+    pos, neg = _label_weights(apta)
+    levels = _levels(apta)
+    kids = np.arange(1, apta.n_nodes)
+    sym = apta.parent_sym[kids].astype(np.int64)
+    taken = np.zeros((n + 1, m), bool)
+    taken[_node_states(apta, t, levels)[apta.parent[kids]], sym] = True
+    untaken = int((~taken[:n] & (t[:n] != n)).sum())
+    t[~taken] = n
+    tried = ~taken
+    before, redirected = None, []
+    while True:
+        st = _node_states(apta, t, levels)
+        over = np.where(acc[st], neg, pos)
+        before = int(over.sum()) if before is None else before
+        src = st[apta.parent[kids]]
+        open_ = ~tried[src, sym] & ~_dead_states(t, acc)[t[src, sym]]
+        if not open_.any():
+            return SinkTies(t.astype(np.int32), acc, redirected, untaken, before,
+                            int(over.sum()))
+        q, a = int(src[np.argmax(open_)]), int(sym[np.argmax(open_)])
+        tried[q, a] = True
+        below = np.zeros(apta.n_nodes, bool)
+        below[kids] = (src == q) & (sym == a)
+        for lo, hi in levels[1:]:
+            below[lo:hi] |= below[apta.parent[lo:hi]]
+        if pos[below].sum() <= over[below].sum():
+            t[q, a] = n
+            redirected.append((q, a))
+            tried = ~taken  # fewer traces now pass the others: each is tried again
+
+
+# --------------------------------------------------------------------------------------------
 # exact identification by SAT (Heule & Verwer 2010)
 # --------------------------------------------------------------------------------------------
 

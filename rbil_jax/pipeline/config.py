@@ -18,6 +18,7 @@ from rbil_jax.automata.learn import (
     ORACLES,
     PASSIVE,
     check_options,
+    learner_takes,
     noise_tolerant,
     tolerates_conflicts,
 )
@@ -65,9 +66,10 @@ class ImitationConfig:
       algorithm, oracle, passive: the DFA learner (:func:`rbil_jax.learn_dfa`).
       dfa_options: the DFA learner's options (``learn_dfa``'s ``**options``), e.g.
         ``{"noise": 0.11}`` for L* with the vote oracle or for maxsat, ``{"time_limit": 60}``
-        for maxsat; checked against the learner (algorithm and oracle) at once. With the
-        game's default DFA learner, the user's options go over the game's
-        (``Game.defaults["dfa_options"]``); with another learner, the user's alone.
+        for maxsat; checked against the learner (algorithm and oracle) at once. The user's
+        options go over the game's (``Game.defaults["dfa_options"]``), of which a learner gets
+        those it takes (:func:`~rbil_jax.automata.learn.learner_takes`: e.g. ``sinks``
+        goes to every learner but L*).
       prefixes: label every prefix of each episode too.
       label_noise: flip each collected trace's label with this probability (experiments with
         imperfect demonstrations: learn with a noise-tolerant ``algorithm``, ``"maxsat"`` or
@@ -183,9 +185,8 @@ class ImitationConfig:
                 object.__setattr__(self, name, game.defaults.get(name, value))
         for name in ("expert_ppo", "learner_ppo"):  # the user's over the game's
             object.__setattr__(self, name, {**game.defaults.get(name, {}), **getattr(self, name)})
-        if self.algorithm == game.defaults.get("algorithm", LEARNING_DEFAULTS["algorithm"]):
-            object.__setattr__(self, "dfa_options",  # the game's go with its DFA learner
-                               {**game.defaults.get("dfa_options", {}), **self.dfa_options})
+        object.__setattr__(self, "dfa_options", {**self._game_dfa_options(game),
+                                                 **self.dfa_options})
         if self.quick:
             for name, cap in QUICK.items():
                 object.__setattr__(self, name, min(cap, getattr(self, name)))
@@ -231,6 +232,14 @@ class ImitationConfig:
                      "fluent_noise"):
             if not 0.0 <= float(getattr(self, name)) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
+    def _game_dfa_options(self, game: Any) -> dict:
+        """The game's ``dfa_options`` that the DFA learner takes (none for an unknown one,
+        which the checks then name)."""
+        if not (isinstance(self.algorithm, str) and self.algorithm in ALGORITHMS):
+            return {}
+        takes = learner_takes(self.algorithm, self.oracle, self.passive)
+        return {k: v for k, v in game.defaults.get("dfa_options", {}).items() if k in takes}
 
     def _check_algos(self, game: Any) -> None:
         """Each agent's learner is known, and a tabular one has the tabular protocol."""

@@ -43,7 +43,7 @@ class Game:
       default_task: the task run when none is named (default: the first).
       defaults: :class:`~rbil_jax.pipeline.config.ImitationConfig` values for this game
         (e.g. ``algorithm``, ``oracle``, ``trace_stop``, ``expert_ppo``, ``learner_ppo``, and
-        ``dfa_options``, which go with the game's default DFA learner), used where the user
+        ``dfa_options``, of which each DFA learner gets those it takes), used where the user
         gives none.
     """
 
@@ -319,8 +319,10 @@ def _our_games() -> list[Callable[[], Game]]:
     def breakout() -> Game:
         from rbil_jax.envs import breakout as m
 
+        # sinks: no expert episode succeeds after a column out of order (each column is
+        # emptied once), so plain RPNI sends "c1 first" back to the start, not to failure
         return Game("breakout", "breakout-bullets", "breakout-ball", tasks=m.TASKS,
-                    default_task=m.DEFAULT_TASK)
+                    default_task=m.DEFAULT_TASK, defaults={"dfa_options": {"sinks": True}})
 
     return [sapientino, minecraft, breakout]
 
