@@ -918,7 +918,8 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
         if s is None:
             out.append(goal(gid, "not measured yet", None))
         else:
-            out.append(goal(gid, f"{s:.0f} s (limit {limit:.0f} s)", s <= limit, value=s))
+            out.append(goal(gid, f"{s:.0f} s (limit {limit:.0f} s)", s <= limit, value=s,
+                            **_measured(run)))
     games = {g.get("game"): g for g in r.get("games", [])
              if isinstance(g, dict) and g.get("task") in (None, _default_task(g.get("game")))}
     for game, (t_exp, t_learn) in SUCCESS_GOALS.items():
@@ -932,9 +933,16 @@ def _goals_pipeline(r: dict[str, Any]) -> list[dict[str, Any]]:
             continue
         e, le = g["expert_success"], g["learner_success"]
         out.append(goal(gid, f"expert {e:.3f}, learner {le:.3f} ({g.get('task')})",
-                        e >= t_exp and le >= t_learn, value=le))
+                        e >= t_exp and le >= t_learn, value=le, **_measured(g)))
     out.append(_goal_every_task(r.get("games", [])))
     return out
+
+
+def _measured(*rows: dict[str, Any]) -> dict[str, str]:
+    """``{"measured": the latest of the rows' dates}`` for :func:`goal`, or ``{}`` where no
+    row has one (the file's date then stands)."""
+    dates = [x["measured"] for x in rows if isinstance(x, dict) and x.get("measured")]
+    return {"measured": max(dates)} if dates else {}
 
 
 def _goal_every_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -956,7 +964,7 @@ def _goal_every_task(rows: list[dict[str, Any]]) -> dict[str, Any]:
     if missing:
         return goal("pipeline_every_task", figure + f"; not measured: {', '.join(missing)}",
                     None)
-    return goal("pipeline_every_task", figure, not misses)
+    return goal("pipeline_every_task", figure, not misses, **_measured(*have.values()))
 
 
 def _goals_presets(r: dict[str, Any]) -> list[dict[str, Any]]:

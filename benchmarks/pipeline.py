@@ -37,6 +37,7 @@ from benchmarks.common import (
     PIPELINE_LIMITS_S,
     SUCCESS_GOALS,
     bench_parser,
+    machine_info,
     md_table,
     pretty_command,
     refinement_figures,
@@ -177,10 +178,11 @@ def run(quick: bool, smoke: bool = False, games: list[str] | None = None,
             print(f"== {g}" + (f" / {t}" if t else ""), flush=True)
             with_table = (table and not smoke and (table_games is None or g in table_games)
                           and (table_tasks is None or t in table_tasks))
-            results.append(run_game(g, t, quick, smoke, with_table))
+            results.append(run_game(g, t, quick, smoke, with_table)
+                           | {"measured": machine_info()["date"]})
             merged = merge_entries(previous or [], results)
-            runs = {r["game"]: {"seconds": r["wall_s"]} for r in merged
-                    if r["task"] == default_task(r)}
+            runs = {r["game"]: {"seconds": r["wall_s"], "measured": r.get("measured")}
+                    for r in merged if r["task"] == default_task(r)}
             out = {"quick": quick, "smoke": smoke, "games": merged, "runs": runs}
             if on_game is not None:
                 on_game(out)
@@ -199,7 +201,7 @@ def load_previous(smoke: bool) -> list[dict]:
     """The ``games`` entries of the stored result (none if there is no file)."""
     from benchmarks.common import stored_result
 
-    data = stored_result(NAME, smoke) or {}
+    data = stored_result(NAME, smoke, row_keys=("games",)) or {}  # undated: the file's date
     for r in data.get("games", []):  # entries from before per-entry commands
         r.setdefault("command", pretty_command(data.get("machine", {}).get("command", "?")))
     return list(data.get("games", []))
@@ -245,9 +247,10 @@ def markdown(result: dict) -> str:
     if len(commands) > 1:
         lines += ["", "Entries measured by (one run each, merged with `--merge`):"]
         for c in commands:
-            which = ", ".join(f"{r['game']} / {r['task']}" for r in result["games"]
-                              if r.get("command") == c)
-            lines.append(f"- `{c}`: {which}")
+            mine = [r for r in result["games"] if r.get("command") == c]
+            dates = sorted({r["measured"] for r in mine if r.get("measured")})
+            which = ", ".join(f"{r['game']} / {r['task']}" for r in mine)
+            lines.append(f"- `{c}`" + (f" ({', '.join(dates)})" if dates else "") + f": {which}")
     for r in result["games"]:
         if "configs" not in r:
             continue

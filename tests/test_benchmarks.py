@@ -422,6 +422,35 @@ def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
     assert merge_entries([], new) == new and merge_entries(old, []) == old
 
 
+def test_pipeline_goals_carry_the_dates_of_their_entries(tmp_path, monkeypatch):
+    """A merged file's goals are dated by the entries they come from, not by the file; an
+    entry stored before per-entry dates takes its file's date when kept by ``--merge``."""
+    import json
+
+    from benchmarks import pipeline
+
+    def entry(game, task, success, **kw):
+        return {"game": game, "task": task, "expert_success": 1.0, "learner_success": success,
+                **kw}
+
+    r = {"runs": {"sapientino": {"seconds": 50.0, "measured": "2026-12-22 10:02 UTC"},
+                  "breakout": {"seconds": 300.0, "measured": "2026-12-24 21:25 UTC"}},
+         "games": [entry("sapientino", "rgb", 0.98, measured="2026-12-22 10:02 UTC"),
+                   entry("breakout", "left_to_right", 0.93, measured="2026-12-24 21:25 UTC")]}
+    by = {g["id"]: g for g in common.goals_for("pipeline", r)}
+    assert by["pipeline_sapientino"]["measured"] == "2026-12-22 10:02 UTC"
+    assert by["success_breakout"]["measured"] == "2026-12-24 21:25 UTC"
+    assert "measured" not in by["pipeline_minecraft"]  # not measured: no date
+    monkeypatch.setenv("RBIL_BENCH_RESULTS_DIR", str(tmp_path))
+    stored = {"machine": {**common.machine_info(), "date": "2026-12-20 09:00 UTC",
+                          "command": "python -m benchmarks.pipeline"},
+              "games": [entry("minecraft", "make_bridge", 1.0)]}
+    (tmp_path / "pipeline.json").write_text(json.dumps(stored))
+    (kept,) = pipeline.load_previous(smoke=False)
+    assert kept["measured"] == "2026-12-20 09:00 UTC"
+    assert kept["command"] == "python -m benchmarks.pipeline"
+
+
 def test_ball_ceiling_search_matches_a_plain_bfs():
     """The batched search of benchmarks/ball_ceiling.py (padding, np.unique dedup, parent
     walk) against a plain one-state-at-a-time BFS with a dict of visited states, on the smoke
