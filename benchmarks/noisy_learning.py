@@ -513,11 +513,16 @@ def markdown(r: dict[str, Any]) -> str:
                     for g in dict.fromkeys(s["game"] for s in sets)) + "):",
         "",
         md_table(["game", "task", "seed", "expert success", "positive", "negative",
-                  "distinct positive", "distinct negative"],
+                  "distinct positive", "distinct negative", "collected and learned by"],
                  [[s["game"], s["task"], s["seed"], _fmt(s["expert_success"], ".3f"),
                    s["stats"]["n_positive"], s["stats"]["n_negative"],
-                   s["stats"]["n_unique_positive"], s["stats"]["n_unique_negative"]]
+                   s["stats"]["n_unique_positive"], s["stats"]["n_unique_negative"],
+                   f"`{s['command']}`" if s.get("command") else "—"]
                   for s in sets]),
+        "",
+        "The command is the last run that read the set. All rows of a set come from the same "
+        "cached episodes: a cache recollected on another machine gives other expert episodes, "
+        "so every row of such a set is rerun with it; a learner not run on a set shows as —.",
         "",
         "### Every learner on every set",
         "",

@@ -201,7 +201,7 @@ def load_previous(smoke: bool) -> list[dict]:
     """The ``games`` entries of the stored result (none if there is no file)."""
     from benchmarks.common import stored_result
 
-    data = stored_result(NAME, smoke, row_keys=("games",)) or {}  # undated: the file's date
+    data = stored_result(NAME, smoke) or {}
     for r in data.get("games", []):  # entries from before per-entry commands
         r.setdefault("command", pretty_command(data.get("machine", {}).get("command", "?")))
     return list(data.get("games", []))

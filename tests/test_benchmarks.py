@@ -422,33 +422,23 @@ def test_pipeline_merge_replaces_the_same_game_and_task_and_keeps_the_rest():
     assert merge_entries([], new) == new and merge_entries(old, []) == old
 
 
-def test_pipeline_goals_carry_the_dates_of_their_entries(tmp_path, monkeypatch):
+def test_pipeline_goals_carry_the_dates_of_their_entries():
     """A merged file's goals are dated by the entries they come from, not by the file; an
-    entry stored before per-entry dates takes its file's date when kept by ``--merge``."""
-    import json
-
-    from benchmarks import pipeline
-
+    entry from before per-entry dates has none, and its goal the file's."""
     def entry(game, task, success, **kw):
         return {"game": game, "task": task, "expert_success": 1.0, "learner_success": success,
                 **kw}
 
-    r = {"runs": {"sapientino": {"seconds": 50.0, "measured": "2026-12-22 10:02 UTC"},
+    r = {"runs": {"sapientino": {"seconds": 50.0},
                   "breakout": {"seconds": 300.0, "measured": "2026-12-24 21:25 UTC"}},
-         "games": [entry("sapientino", "rgb", 0.98, measured="2026-12-22 10:02 UTC"),
+         "games": [entry("sapientino", "rgb", 0.98),
                    entry("breakout", "left_to_right", 0.93, measured="2026-12-24 21:25 UTC")]}
     by = {g["id"]: g for g in common.goals_for("pipeline", r)}
-    assert by["pipeline_sapientino"]["measured"] == "2026-12-22 10:02 UTC"
+    assert by["pipeline_breakout"]["measured"] == "2026-12-24 21:25 UTC"
     assert by["success_breakout"]["measured"] == "2026-12-24 21:25 UTC"
+    assert "measured" not in by["pipeline_sapientino"]  # the file's date stands
+    assert "measured" not in by["success_sapientino"]
     assert "measured" not in by["pipeline_minecraft"]  # not measured: no date
-    monkeypatch.setenv("RBIL_BENCH_RESULTS_DIR", str(tmp_path))
-    stored = {"machine": {**common.machine_info(), "date": "2026-12-20 09:00 UTC",
-                          "command": "python -m benchmarks.pipeline"},
-              "games": [entry("minecraft", "make_bridge", 1.0)]}
-    (tmp_path / "pipeline.json").write_text(json.dumps(stored))
-    (kept,) = pipeline.load_previous(smoke=False)
-    assert kept["measured"] == "2026-12-20 09:00 UTC"
-    assert kept["command"] == "python -m benchmarks.pipeline"
 
 
 def test_ball_ceiling_search_matches_a_plain_bfs():
@@ -830,7 +820,7 @@ def _noisy_row(game, seed, noise, learner, eq, stability=None, until_accept=True
 def test_noisy_learning_goals_judge_each_games_noise_tolerant_default():
     assert common.noisy_learner("sapientino") == "lstar (vote)"  # L*, closed oracle
     assert common.noisy_learner("minecraft") == "maxsat (MDL)"  # rpni
-    assert common.noisy_learner("breakout") == "maxsat (MDL, sinks)"  # rpni with sinks
+    assert common.noisy_learner("breakout") == "maxsat (MDL)"
     games = ("sapientino", "minecraft", "breakout")
     rows = [_noisy_row(g, s, p, common.noisy_learner(g), True)
             for g in games for s in range(3) for p in (0.0, 0.05, 0.1)]
@@ -844,7 +834,7 @@ def test_noisy_learning_goals_judge_each_games_noise_tolerant_default():
     rows[-4] |= {"equivalent_until_accept": False, "equivalent_feasible_until_accept": True}
     by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": rows})}
     assert rows[-4]["game"] == "breakout" and by["noisy_equivalent_10"]["met"] is False
-    assert ("breakout (maxsat (MDL, sinks)) 2/3 seeds, 3/3 on the words its env can produce"
+    assert ("breakout (maxsat (MDL)) 2/3 seeds, 3/3 on the words its env can produce"
             in by["noisy_equivalent_10"]["figure"])
 
 
@@ -863,11 +853,12 @@ def test_noisy_learning_goals_need_every_seed():
     assert by["noisy_maxsat_time"]["met"] is None
     assert by["noisy_learner_success"]["met"] is None
     ls = [{"game": "sapientino", "seed": 0, "learner": "lstar (vote)", "learner_success": 0.99},
-          {"game": "minecraft", "seed": 0, "learner_success": 0.5}]  # no learner: maxsat (MDL)
+          {"game": "breakout", "seed": 0, "learner_success": 0.5}]  # no learner: maxsat (MDL)
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls})}
-    assert got["noisy_learner_success"]["met"] is False  # minecraft below 0.95: final
-    # breakout's is maxsat (MDL, sinks): a row of plain maxsat is another learner's
-    other = [*ls[:1], {"game": "breakout", "seed": 0, "learner_success": 0.95}]
+    assert got["noisy_learner_success"]["met"] is False  # breakout below 0.9: final
+    # another learner's row (maxsat with sinks) is not breakout's
+    other = [*ls[:1], {"game": "breakout", "seed": 0, "learner": "maxsat (MDL, sinks)",
+                       "learner_success": 0.95}]
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": other})}
     assert "not measured: minecraft, breakout" in got["noisy_learner_success"]["figure"]
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
@@ -900,7 +891,7 @@ def test_noisy_learning_goals_need_every_seed():
     got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
     assert len(got["rows"]) == len(rows) + 1  # breakout seed 0 at 10%: MDL's replaced
     mine = [x for x in got["rows"] if (x["game"], x["seed"], x["noise"]) == ("breakout", 0, 0.1)]
-    assert sorted(x["learner"] for x in mine) == ["edsm_noisy", "maxsat (MDL, sinks)"]
+    assert sorted(x["learner"] for x in mine) == ["edsm_noisy", "maxsat (MDL)"]
     assert [x["equivalent_until_accept"] for x in mine if x["learner"] != "edsm_noisy"] == [False]
     assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
                 == ("breakout", 0, 0.2)]) == 2

@@ -611,10 +611,11 @@ def test_every_episode_is_a_feasible_word(name):
     assert accepts_symbols(f, [(), (4, 0, 1, 2), (1, 2, 4)]).all()
 
 
-def test_the_game_learns_its_bolt_with_sinks():
-    """The game's DFA learner is RPNI with ``sinks``, and its noise-tolerant form (maxsat)
-    takes them too; on the words the expert env gives (each column emptied once) the DFA
-    learned is the task's up to its first acceptance, "c1 first" a failure."""
+def test_the_game_learns_its_bolt_with_plain_rpni_and_sinks_on_request():
+    """On the words the expert env gives (each column emptied once) the game's learner, plain
+    RPNI, sends "c1 first" back to the start (the DFA is the task's only on feasible words);
+    with ``sinks`` (which the noise-tolerant form, maxsat, takes too) it is the task's up to
+    its first acceptance, "c1 first" a failure."""
     from itertools import permutations
 
     from rbil_jax.automata.dfa import equivalent, stop_at_accept
@@ -623,16 +624,18 @@ def test_the_game_learns_its_bolt_with_sinks():
     from rbil_jax.pipeline.config import ImitationConfig
     from rbil_jax.pipeline.stages import learner_options
 
-    assert learner_options(ImitationConfig(game="breakout")) == {"algorithm": "rpni",
-                                                                 "sinks": True}
-    assert learner_options(ImitationConfig(game="breakout", algorithm="maxsat",
-                                           label_noise=0.1)) == {"algorithm": "maxsat",
-                                                                 "sinks": True}
+    assert learner_options(ImitationConfig(game="breakout")) == {"algorithm": "rpni"}
+    sunk = ImitationConfig(game="breakout", dfa_options={"sinks": True})
+    assert learner_options(sunk) == {"algorithm": "rpni", "sinks": True}
     cols = [{"c0"}, {"c1"}, {"c2"}]
     words = [list(w[:k]) for w in permutations(cols) for k in range(4)]
-    ts = TraceSet(("c0", "c1", "c2"), [w for w in words if w == cols],
-                  [w for w in words if w != cols], drop_empty=True)
-    dfa = learn_dfa(ts, **learner_options(ImitationConfig(game="breakout")))
-    true = B.TASKS[B.DEFAULT_TASK].dfa()
-    assert equivalent(stop_at_accept(dfa), stop_at_accept(true))[0]
-    assert not dfa.accepts([{"c1"}, {"c0"}, {"c1"}, {"c2"}])
+    ts = TraceSet(("c0", "c1", "c2"), [w for w in words if w == cols] * 40,  # MDL: enough
+                  [w for w in words if w != cols] * 40, drop_empty=True)          # evidence
+    true = stop_at_accept(B.TASKS[B.DEFAULT_TASK].dfa())
+    twice = [{"c1"}, {"c0"}, {"c1"}, {"c2"}]
+    plain = learn_dfa(ts, **learner_options(ImitationConfig(game="breakout")))
+    assert plain.accepts(twice) and not equivalent(stop_at_accept(plain), true)[0]
+    for cfg in (sunk, ImitationConfig(game="breakout", algorithm="maxsat", label_noise=0.1,
+                                      dfa_options={"sinks": True})):
+        dfa = learn_dfa(ts, **learner_options(cfg))
+        assert equivalent(stop_at_accept(dfa), true)[0] and not dfa.accepts(twice)

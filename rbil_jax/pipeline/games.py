@@ -319,10 +319,9 @@ def _our_games() -> list[Callable[[], Game]]:
     def breakout() -> Game:
         from rbil_jax.envs import breakout as m
 
-        # sinks: no expert episode succeeds after a column out of order (each column is
-        # emptied once), so plain RPNI sends "c1 first" back to the start, not to failure
+        # plain RPNI, not sinks=True: see docs/breakout.md, "The learned bolt"
         return Game("breakout", "breakout-bullets", "breakout-ball", tasks=m.TASKS,
-                    default_task=m.DEFAULT_TASK, defaults={"dfa_options": {"sinks": True}})
+                    default_task=m.DEFAULT_TASK)
 
     return [sapientino, minecraft, breakout]
 
