@@ -1009,9 +1009,8 @@ def _goals_third_party(r: dict[str, Any]) -> list[dict[str, Any]]:
             fig = (f"{sum(row['learner_success'] >= limit for row in runs)} of {len(runs)} "
                    "seeds (" + ", ".join(f"seed {row['seed']} {row['learner_success']:.3f}"
                                          for row in runs) + ")")
-        dates = [row["measured"] for row in runs if row.get("measured")]
         out.append(goal(f"third_party_{game}", fig, least >= limit, value=least,
-                        **({"measured": max(dates)} if dates else {})))
+                        **_measured(*runs)))
     return out
 
 

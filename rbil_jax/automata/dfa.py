@@ -607,13 +607,20 @@ def distance_to_accept(dfa: DFA, symbols: Sequence[int] | None = None) -> np.nda
     t = np.asarray(dfa.transitions)
     if symbols is not None:
         t = t[:, np.asarray(list(symbols), np.int64)]
+    return table_distance_to_accept(t, np.asarray(dfa.accepting))
+
+
+def table_distance_to_accept(transitions: np.ndarray, accepting: np.ndarray) -> np.ndarray:
+    """:func:`distance_to_accept` of a bare table: ``transitions`` int[Q, m] (every entry a
+    state), ``accepting`` bool[Q]; returns ``int32[Q]``, ``-1`` for sinks."""
+    t = np.asarray(transitions)
     n = t.shape[0]
     preds = [set() for _ in range(n)]
     for q in range(n):
         for r in t[q]:
             preds[int(r)].add(q)
     dist = np.full(n, -1, dtype=np.int32)
-    queue = collections.deque(np.flatnonzero(np.asarray(dfa.accepting)).tolist())
+    queue = collections.deque(np.flatnonzero(np.asarray(accepting)).tolist())
     for q in queue:
         dist[q] = 0
     while queue:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from rbil_jax.automata.dfa import pad_symbols
+from rbil_jax.automata.dfa import pad_symbols, table_distance_to_accept
 
 Word = tuple[int, ...]
 
@@ -487,16 +487,6 @@ def _label_weights(apta: APTA) -> tuple[np.ndarray, np.ndarray]:
     return (apta.label == 1).astype(np.int64), (apta.label == 0).astype(np.int64)
 
 
-def _dead_states(table: np.ndarray, accepting: np.ndarray) -> np.ndarray:
-    """``bool[n]``: the states from which no accepting state is reachable."""
-    live = np.asarray(accepting, bool).copy()
-    while True:
-        grown = live | live[table].any(axis=1)
-        if (grown == live).all():
-            return ~live
-        live = grown
-
-
 def sink_ties(apta: APTA, table: np.ndarray, accepting: np.ndarray) -> SinkTies:
     """Send to a rejecting sink every transition after which the traces are (best explained
     as) all negative: such a prefix fails for good, instead of going wherever the learner
@@ -543,7 +533,8 @@ def sink_ties(apta: APTA, table: np.ndarray, accepting: np.ndarray) -> SinkTies:
         over = np.where(acc[st], neg, pos)
         before = int(over.sum()) if before is None else before
         src = st[apta.parent[kids]]
-        open_ = ~tried[src, sym] & ~_dead_states(t, acc)[t[src, sym]]
+        dead = table_distance_to_accept(t, acc) < 0
+        open_ = ~tried[src, sym] & ~dead[t[src, sym]]
         if not open_.any():
             return SinkTies(t.astype(np.int32), acc, redirected, untaken, before,
                             int(over.sum()))
