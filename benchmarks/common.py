@@ -1046,7 +1046,8 @@ def _goals_craft(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
     """From ``sample_efficiency``: per game and role, the learners whose median run (over
-    seeds) reached the success level within the original's budget."""
+    seeds) reached the success level within the original's budget (dated by its rows' latest
+    ``measured``)."""
     out = []
     for gid, role in (("sample_efficiency_expert", "expert"),
                       ("sample_efficiency_learner", "learner")):
@@ -1064,7 +1065,8 @@ def _goals_sample(r: dict[str, Any]) -> list[dict[str, Any]]:
         if missing:  # a game not measured: not met if another already fails, else open
             parts.append("not measured: " + ", ".join(missing))
             ok = False if not ok else None
-        out.append(goal(gid, "; ".join(parts), ok))
+        out.append(goal(gid, "; ".join(parts), ok,
+                        **_measured(*(x for e in rows for x in e["learners"].values()))))
     return out
 
 

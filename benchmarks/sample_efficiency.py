@@ -14,7 +14,7 @@ last evaluation point (4x the budget; 2x with --quick); PPO to its preset's step
 Curves: one plot per game, budgets marked. Wall time: training only (compile included), all
 seeds together.
 
-    python -m benchmarks.sample_efficiency            # 6 envs x 3 learners x 3 seeds
+    python -m benchmarks.sample_efficiency            # 7 envs x 3 learners x 3 seeds
     python -m benchmarks.sample_efficiency --quick    # sapientino-diff, 2 seeds, few checkpoints,
                                                       # PPO <= 400k (--envs: others too)
     python -m benchmarks.sample_efficiency --smoke    # sapientino-omni, tiny budgets
@@ -44,7 +44,12 @@ ENVS = {  # env -> (game, role)
     "sapientino-omni": ("sapientino", "expert"), "sapientino-diff": ("sapientino", "learner"),
     "minecraft-teleport": ("minecraft", "expert"), "minecraft-diff": ("minecraft", "learner"),
     "breakout-bullets": ("breakout", "expert"), "breakout-ball": ("breakout", "learner"),
+    "breakout-ball-fixed": ("breakout", "learner"),
 }
+#: rows on a registered env with params overridden: name -> (env, params overrides);
+#: ``breakout-ball-fixed`` is breakout-ball from the original's one fixed start instead of its
+#: random ones (``benchmarks.ball_ceiling`` finds a solution from the former)
+VARIANTS = {"breakout-ball-fixed": ("breakout-ball", {"random_start": False})}
 LEARNERS = ("ppo", "sarsa_lambda", "q_crm")
 # evaluation points per mode, as multiples of the original budget; tabular learners train to
 # the last, PPO to its capped preset
@@ -64,13 +69,19 @@ def budget(env_name: str) -> int:
     return ORIGINAL_BUDGETS[game][0 if role == "expert" else 1]
 
 
+def registered(env_name: str) -> tuple[str, dict[str, Any]]:
+    """``(registered env, params overrides)`` of a row (its own name and none but for
+    :data:`VARIANTS`)."""
+    return VARIANTS.get(env_name, (env_name, {}))
+
+
 def learner_config(algo: str, env_name: str, mode: str) -> Any:
     """The learner's preset for the env, trained to the mode's last point (tabular) or its
     preset's steps capped (PPO); tiny under smoke."""
     from rbil_jax.learners.presets import learner_preset
     from rbil_jax.pipeline.config import QUICK_PPO
 
-    cfg = learner_preset(algo, env_name)
+    cfg = learner_preset(algo, registered(env_name)[0])
     cap = SIZES[mode][2]
     if algo == "ppo":
         cfg = cfg.replace(**QUICK_PPO) if mode == "smoke" else cfg
@@ -98,7 +109,8 @@ def bolted_env(env_name: str, gamma: float):
 
     cfg = ImitationConfig(game=ENVS[env_name][0])
     _, dfa = true_task(cfg)
-    env, params = make(env_name, **cfg.env_kwargs)
+    base, overrides = registered(env_name)
+    env, params = make(base, **cfg.env_kwargs, **overrides)
     return bolted(env, dfa, cfg, gamma), params, dfa
 
 
@@ -221,7 +233,10 @@ def markdown(result: dict, pngs: dict[str, str] | None = None) -> str:
         f"judged by the true DFA at checkpoints (median over seeds; "
         f"{result['envs'][0]['learners']['ppo']['episodes_per_eval'] if result['envs'] else 0} "
         "episodes per seed and checkpoint). Budget: the original code's `nb_steps`. Wall: "
-        "training of all seeds together (one vmap), compile included.", "",
+        "training of all seeds together (one vmap), compile included. `breakout-ball-fixed`: "
+        "`breakout-ball` from the original's one fixed start (`random_start=False`: the centre, "
+        "moving down and right) instead of its random ones (what any policy can reach from "
+        "those: the breakout-ball ceiling section).", "",
         md_table(["env", "role", "budget", "learner", "steps to 0.95 (median)", "per seed",
                   "within budget", "final median success", "wall s"], rows),
     ]
@@ -239,7 +254,7 @@ def plot(result: dict, game: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     colors = {"ppo": "C0", "sarsa_lambda": "C1", "q_crm": "C2"}
     for e in (x for x in result["envs"] if x["game"] == game):
-        ls = "-" if e["role"] == "expert" else "--"
+        ls = "-" if e["role"] == "expert" else ":" if e["env"] in VARIANTS else "--"
         for algo, x in e["learners"].items():
             s = np.asarray(x["success"])
             ax.plot(x["steps"], np.median(s, 1), ls, color=colors.get(algo, "k"), marker=".",
@@ -255,7 +270,9 @@ def plot(result: dict, game: str, path: Path) -> None:
     ax.set_xscale("log")
     ax.set_xlabel("env steps")
     ax.set_ylabel("success, true DFA (median over seeds)")
-    ax.set_title(f"{game}: expert env (solid) and learner env (dashed)")
+    variants = ", its variant (dotted)" if any(
+        e["env"] in VARIANTS for e in result["envs"] if e["game"] == game) else ""
+    ax.set_title(f"{game}: expert env (solid) and learner env (dashed){variants}")
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=100)

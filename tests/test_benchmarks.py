@@ -441,6 +441,30 @@ def test_pipeline_goals_carry_the_dates_of_their_entries():
     assert "measured" not in by["pipeline_minecraft"]  # not measured: no date
 
 
+def test_sample_efficiency_goals_are_dated_and_judged_per_role():
+    """Each role's goal: met only if every env of that role has a learner within budget, dated
+    by the latest of its own rows (a merged file keeps older rows); every game missing leaves
+    it open."""
+    def env(name, game, role, hits, dates):
+        return {"env": name, "game": game, "role": role, "budget": 75_000, "learners": {
+            a: {"within_budget": a in hits, "measured": d} for a, d in dates.items()}}
+
+    old, new = "2026-12-22 11:25 UTC", "2026-12-24 23:30 UTC"
+    envs = [env(f"{g}-{r}", g, r, {"q_crm"}, {"ppo": old, "q_crm": old})
+            for g in common.ORIGINAL_BUDGETS for r in ("expert", "learner")]
+    envs.append(env("breakout-ball-fixed", "breakout", "learner", set(), {"q_crm": new}))
+    by = {g["id"]: g for g in common.goals_for("sample_efficiency", {"envs": envs})}
+    assert by["sample_efficiency_expert"]["met"] is True
+    assert by["sample_efficiency_expert"]["measured"] == old
+    assert by["sample_efficiency_learner"]["met"] is False
+    assert by["sample_efficiency_learner"]["measured"] == new
+    assert "breakout-ball-fixed (75k): none" in by["sample_efficiency_learner"]["figure"]
+    part = {"envs": [e for e in envs if e["game"] != "minecraft" and e["role"] == "expert"]}
+    by = {g["id"]: g for g in common.goals_for("sample_efficiency", part)}
+    assert by["sample_efficiency_expert"]["met"] is None  # minecraft not measured
+    assert by["sample_efficiency_learner"]["met"] is None  # no learner row at all
+
+
 def test_ball_ceiling_search_matches_a_plain_bfs():
     """The batched search of benchmarks/ball_ceiling.py (padding, np.unique dedup, parent
     walk) against a plain one-state-at-a-time BFS with a dict of visited states, on the smoke

@@ -419,6 +419,33 @@ def test_ball_reset_is_random_and_valid():
     assert np.all(np.asarray(s.ball_y) == env.rows + 1) and np.all(np.asarray(s.ball_dy) == 1)
 
 
+@pytest.mark.parametrize("cols", [3, 4])
+def test_ball_fixed_start_is_the_originals(cols):
+    """``random_start=False``: every key (and every auto-reset inside a jitted rollout) starts
+    the ball at the centre moving down and right; the params field is traced, so one compiled
+    reset serves both settings."""
+    env, p = rbil_jax.make("breakout-ball", cols=cols, random_start=False)
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    _, s = reset(jax.random.split(jax.random.key(3), 64), p)
+    assert set(np.asarray(s.ball_x).tolist()) == {env.width // 2}
+    assert set(np.asarray(s.ball_dx).tolist()) == {1}
+    assert np.all(np.asarray(s.ball_y) == env.rows + 1) and np.all(np.asarray(s.ball_dy) == 1)
+    _, s = reset(jax.random.split(jax.random.key(3), 64), p.replace(random_start=True))
+    assert len(set(np.asarray(s.ball_x).tolist())) > 1
+    # auto-reset: every episode of random play begins at the fixed start
+    obs0 = env.reset(jax.random.key(0), p)[0]
+    _, tr = rollout(env, p, random_policy(env, p), jax.random.key(1), 8, 300)
+    done = np.asarray(tr["terminated"]) | np.asarray(tr["truncated"])
+    assert done.any()
+    nxt = np.asarray(tr["obs"])[1:][done[:-1]]
+    np.testing.assert_array_equal(nxt, np.broadcast_to(obs0, nxt.shape))
+
+
+def test_ball_random_start_must_be_a_bool():
+    with pytest.raises(ValueError, match="random_start must be a bool"):
+        rbil_jax.make("breakout-ball", random_start=0)
+
+
 # ------------------------------------------------------------------------------ properties
 
 

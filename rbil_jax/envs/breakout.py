@@ -33,8 +33,10 @@ FIRE with a bullet in flight does nothing. Observation: the one-hot paddle posit
 
 **Variant B, ``breakout-ball``.** Actions ``NOP, LEFT, RIGHT``. The ball has a position and a
 velocity ``dx in {-1, 0, 1}``, ``dy in {-1, 1}``; it starts in the first empty row below the
-wall (``y = rows + 1``) at a random ``x``, moving down with a random ``dx = +-1``. Each step the
-paddle moves first, then the ball, towards the target cell ``(x + dx, y + dy)``:
+wall (``y = rows + 1``) at a random ``x``, moving down with a random ``dx = +-1`` (``2 * W``
+starts; ``BallParams(random_start=False)``: the original's one start, ``x = W // 2``,
+``dx = +1``). Each step the paddle moves first, then the ball, towards the target cell
+``(x + dx, y + dy)``:
 
 1. side walls: a target outside ``[0, W)`` flips ``dx`` and the target becomes ``x + dx``;
 2. top wall: a target above row 0 makes ``dy = +1`` and the target row ``y + 1``;
@@ -144,7 +146,16 @@ class BulletParams(BreakoutParams):
 
 @struct.dataclass
 class BallParams(BreakoutParams):
-    """Variant B params (the shared ones)."""
+    """Variant B params: adds ``random_start``.
+
+    Attributes:
+      random_start: ``True`` (the default): the ball starts at a random ``x`` with a random
+        ``dx = +-1`` (``2 * W`` starts); ``False``: the original's one fixed start, the centre
+        ``x = W // 2`` moving down and right (``dx = +1``), as gym-breakout-pygame's
+        deterministic default starts the ball at the window's centre with ``speed_x > 0``.
+    """
+
+    random_start: bool = True
 
 
 @struct.dataclass
@@ -284,6 +295,9 @@ class _Breakout(Environment):
                     f"params.{f}={getattr(params, f)} does not match the env's {f}="
                     f"{getattr(self, f)}; build both with make(name, {f}=...)"
                 )
+        start = getattr(params, "random_start", True)
+        if not isinstance(start, bool | np.bool_ | jax.Array):
+            raise ValueError(f"random_start must be a bool, got {start!r}")
         if isinstance(params.max_steps_in_episode, int | np.integer) and (
             params.max_steps_in_episode < 1
         ):
@@ -525,6 +539,7 @@ class BreakoutBall(_Breakout):
     def reset_env(self, key: jax.Array, params: BallParams) -> tuple[jax.Array, BallState]:
         self._check_static(params)
         u = (_hash_key(key) % jnp.uint32(2 * self.width)).astype(jnp.int32)
+        u = jnp.where(params.random_start, u, 2 * (self.width // 2) + 1)
         zero = jnp.zeros((), jnp.int32)
         state = BallState(
             paddle=jnp.asarray((self.width - self.paddle_width) // 2, jnp.int32),
