@@ -79,6 +79,17 @@ CONFIDENCE = {"folds": 3, "resamples": 5, "until_accept": True}  # as the pipeli
 TIMING_REPEATS = 3
 
 
+#: the exact learners' labels but L*'s (``lstar (ORACLE)``, the game's oracle)
+EXACT_LABELS = ("rpni", "rpni (sinks)", "edsm", "sat")
+
+
+def known_labels() -> set[str]:
+    """Every label :func:`learners` can give (L* with each oracle), for ``--learners``."""
+    from rbil_jax.automata.learn import ORACLES
+
+    return {*NOISY_LABELS, *EXACT_LABELS, *(f"lstar ({o})" for o in ORACLES)}
+
+
 def learners(cfg: Any, p: float) -> list[tuple[str, str, dict[str, Any]]]:
     """``(label, algorithm, options)`` of every learner run on a set with flip rate ``p``."""
     lstar = {"oracle": cfg.oracle, "max_states": LSTAR_MAX_STATES}
@@ -399,7 +410,7 @@ def merge(new: dict[str, Any], old: dict[str, Any] | None) -> dict[str, Any]:
 
 
 #: the tables' column order: the exact learners, then the noise-tolerant ones
-COLUMNS = ("rpni", "rpni (sinks)", "edsm", "sat", "lstar (the game's oracle)", *NOISY_LABELS)
+COLUMNS = (*EXACT_LABELS, "lstar (the game's oracle)", *NOISY_LABELS)
 
 
 def _row_order(x: dict[str, Any]) -> tuple:
@@ -637,8 +648,6 @@ def _probe_cell(x: dict[str, Any]) -> str:
 
 
 def main() -> None:
-    from rbil_jax.automata.learn import ORACLES
-
     p = bench_parser(__doc__, NAME, quick_help="as --smoke, with XLA's full code generation",
                      smoke_help="quick pipeline budgets, sapientino, noise 0 and 10%%")
     p.add_argument("--games", nargs="+", choices=GAMES, default=None)
@@ -666,8 +675,7 @@ def main() -> None:
                    help="only merge these results (e.g. of parallel runs into other folders, "
                         "later ones winning) into the stored one, and write it")
     a = p.parse_args()
-    known = {*NOISY_LABELS, "rpni", "rpni (sinks)", "edsm", "sat",
-             *(f"lstar ({o})" for o in ORACLES)}
+    known = known_labels()
     if a.learners and set(a.learners) - known:
         p.error(f"unknown --learners {sorted(set(a.learners) - known)}; valid: {sorted(known)}")
     if a.success_learner is not None and a.success_learner not in NOISY_LABELS:

@@ -986,6 +986,23 @@ def test_noisy_learning_merge_orders_rows_by_game_seed_noise_and_learner():
                    ("breakout", 0, 0.0, "maxsat (MDL)")]
 
 
+@pytest.mark.parametrize("oracle", ["closed", "open"])
+def test_noisy_learning_labels_have_one_home(oracle):
+    """Every learner the benchmark runs has a table column and is a valid ``--learners``
+    label, the noise-tolerant ones are exactly ``NOISY_LABELS`` and the exact ones
+    ``EXACT_LABELS`` with the game's L*; a label the command line does not know is refused."""
+    from types import SimpleNamespace
+
+    from benchmarks import noisy_learning as nl
+
+    labels = [x[0] for x in nl.learners(SimpleNamespace(oracle=oracle), 0.1)]
+    assert len(labels) == len(set(labels))
+    assert set(labels) == {*common.NOISY_LABELS, *nl.EXACT_LABELS, f"lstar ({oracle})"}
+    assert set(labels) <= nl.known_labels()
+    assert all(nl._column(x) in nl.COLUMNS for x in labels)
+    assert "lstar (nope)" not in nl.known_labels()
+
+
 def test_noisy_cache_round_trips_the_episodes():
     """The cached symbols give back the episodes' fluents up to each length (False after)."""
     import numpy as np
