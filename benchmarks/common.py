@@ -570,6 +570,14 @@ DEFAULT_RUNS = {
         "rbil run sapientino --learner continuous --seed k",
         (SUCCESS_GOALS["sapientino"][0], CONTINUOUS_SUCCESS)),
 }
+#: ablations of a default run over the same seeds, shown beside it with no goal of their own:
+#: Breakout's bolt learned with RPNI ``sinks`` (the DFA of the task) instead of plain RPNI
+VARIANT_RUNS = {
+    "breakout-sinks": DefaultRun(
+        "breakout", {"dfa_options": {"sinks": True}},
+        "rbil run breakout --dfa-options '{\"sinks\": true}' --seed k",
+        SUCCESS_GOALS["breakout"]),
+}
 # sample efficiency (issue 22): success judged by the true DFA, within the original code's
 # budgets (its *_config.yaml nb_steps): game -> (expert, learner) env steps
 SAMPLE_SUCCESS = 0.95
@@ -1167,7 +1175,8 @@ def _goals_fast_run(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _goals_default_seeds(r: dict[str, Any]) -> list[dict[str, Any]]:
     """From ``default_seeds.json``: per game, met when every seed 0-7 was run and reached the
-    game's success goal; a game not run (or a quick run's one seed) is not measured."""
+    game's success goal (dated by its own rows); a game not run (or a quick run's one seed) is
+    not measured; :data:`VARIANT_RUNS` have no goal."""
     games = {e["game"]: e for e in r.get("games", [])}
     out = []
     for key in DEFAULT_RUNS:
@@ -1175,9 +1184,15 @@ def _goals_default_seeds(r: dict[str, Any]) -> list[dict[str, Any]]:
         if e is None or result_mode(r) != "full" or e["seeds"] != list(range(8)):
             out.append(goal(f"seeds_{key}", "not measured (seeds 0-7 not run)", None))
             continue
+        want = DEFAULT_RUNS[key].goal
+        misses = [f"seed {x['seed']} (expert {x['expert_success']:.3f}, learner "
+                  f"{x['learner_success']:.3f})" for x in e["rows"]
+                  if x["expert_success"] < want[0] or x["learner_success"] < want[1]]
         figure = (f"{e['seeds_met']} of 8 seeds at the goal; least learner success "
-                  f"{e['learner_min']:.3f}")
-        out.append(goal(f"seeds_{key}", figure, e["all_met"], value=e["learner_min"]))
+                  f"{e['learner_min']:.3f}" + (f"; below it: {', '.join(misses)}" if misses
+                                               else ""))
+        out.append(goal(f"seeds_{key}", figure, e["all_met"], value=e["learner_min"],
+                        **_measured(e)))
     return out
 
 

@@ -3,8 +3,9 @@
 For each game, one :func:`rbil_jax.sweep` of its default task and config (what ``rbil run GAME
 --seed k`` does, the learned bolt included) over the seeds, and one of Sapientino with the
 continuous learner (``sapientino-continuous``: ``rbil run sapientino --learner continuous
---seed k``); each cell's row: expert and learner
-success by the true DFA (the learner's sampled actions, the goal's figure, and greedy), the
+--seed k``), and the ablations of :data:`~benchmarks.common.VARIANT_RUNS` (no goal: e.g.
+``breakout-sinks``, Breakout's bolt learned with RPNI ``sinks``); each cell's row: expert and
+learner success by the true DFA (the learner's sampled actions, the goal's figure, and greedy), the
 learned DFA's states and equivalence up to acceptance, env steps used and why training
 stopped, wall time. Goal per run: every seed reaches its success goal
 (``benchmarks.common.DEFAULT_RUNS``, expert / learner). The sweep folders
@@ -13,6 +14,7 @@ stopped, wall time. Goal per run: every seed reaches its success goal
     python -m benchmarks.default_seeds --games sapientino minecraft   # seeds 0-7 each
     python -m benchmarks.default_seeds --merge --games breakout       # add a game, keep others
     python -m benchmarks.default_seeds --merge --games sapientino-continuous  # the brax learner
+    python -m benchmarks.default_seeds --merge --games breakout breakout-sinks  # the ablation
     python -m benchmarks.default_seeds --quick    # sapientino seed 0, quick budgets (timing)
     python -m benchmarks.default_seeds --smoke    # the same, XLA's cheapest code (plumbing)
 """
@@ -23,19 +25,28 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from benchmarks.common import DEFAULT_RUNS, machine_info, md_table, merge_main, sweep_folder
+from benchmarks.common import (
+    DEFAULT_RUNS,
+    VARIANT_RUNS,
+    machine_info,
+    md_table,
+    merge_main,
+    sweep_folder,
+)
 
 NAME = "default_seeds"
-GAMES = list(DEFAULT_RUNS)
+RUNS = {**DEFAULT_RUNS, **VARIANT_RUNS}
+GAMES = list(RUNS)
 SEEDS = list(range(8))
 
 
 def run_game(key: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, Any]:
-    """One sweep of the default run ``key`` (:data:`~benchmarks.common.DEFAULT_RUNS`) over
-    ``seeds``: its rows and whether every seed reached its goal."""
+    """One sweep of the run ``key`` (:data:`~benchmarks.common.DEFAULT_RUNS` or
+    :data:`~benchmarks.common.VARIANT_RUNS`) over ``seeds``: its rows and whether every seed
+    reached its game's success goal."""
     from rbil_jax import sweep
 
-    d = DEFAULT_RUNS[key]
+    d = RUNS[key]
     folder = sweep_folder("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds", key, tmp, small)
     res = sweep(d.game, None, seeds, out_dir=folder, config={**d.config, "quick": small},
                 progress=print)
@@ -72,6 +83,14 @@ def _f(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
+def _every(e: dict[str, Any]) -> str:
+    """The summary's verdict: met / not met, or for a variant whether every seed reached its
+    game's level (no goal of its own)."""
+    if e["game"] in VARIANT_RUNS:
+        return ("yes" if e["all_met"] else "no") + " (a variant: no goal)"
+    return "met" if e["all_met"] else "not met"
+
+
 def markdown(result: dict[str, Any]) -> str:
     rows = []
     for e in result["games"]:
@@ -84,8 +103,7 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{r['learner_env_steps']:,} ({r['learner_stop']})", f"{r['wall_s']:.0f}"])
     summary = [[e["game"], f"{e['seeds'][0]}–{e['seeds'][-1]}", f"{e['seeds_met']} of "
                 f"{len(e['seeds'])}", _f(e["learner_min"]),
-                "met" if e["all_met"] else "not met", e["measured"]]
-               for e in result["games"]]
+                _every(e), e["measured"]] for e in result["games"]]
     goals = ", ".join(f"{k} >= {d.goal[0]:g} / {d.goal[1]:g}" for k, d in DEFAULT_RUNS.items())
     return "\n".join([
         "## Every game's default run over seeds", "",
@@ -98,8 +116,10 @@ def markdown(result: dict[str, Any]) -> str:
         "`sapientino-continuous`: `rbil run sapientino --learner continuous --seed k`), one "
         "cell of `rbil_jax.sweep` per seed; success judged by the true DFA on the config's "
         f"evaluation episodes (the learner's sampled actions: the goal's figure). Goals "
-        f"(expert / learner): {goals}. Each game's rows were measured at its own date "
-        "(`--merge` keeps the games not rerun).",
+        f"(expert / learner): {goals}. Variants, beside the default with no goal: "
+        + "; ".join(f"{k}: `{d.command}`" for k, d in VARIANT_RUNS.items())
+        + ". Each game's rows were measured at its own date (`--merge` keeps the games not "
+        "rerun).",
     ])
 
 

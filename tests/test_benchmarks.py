@@ -1040,6 +1040,8 @@ def test_default_seeds_goal_needs_every_seed_at_the_goal():
     assert goals["seeds_sapientino"]["met"] is True
     assert goals["seeds_minecraft"]["met"] is False
     assert "7 of 8" in goals["seeds_minecraft"]["figure"]
+    assert "below it: seed 5 (expert 1.000, learner 0.900)" in goals["seeds_minecraft"]["figure"]
+    assert "below it" not in goals["seeds_sapientino"]["figure"]
     assert goals["seeds_breakout"]["met"] is None  # not run
     assert goals["seeds_sapientino-continuous"]["met"] is None
     assert "--learner continuous" in goals["seeds_sapientino-continuous"]["goal"]
@@ -1047,6 +1049,28 @@ def test_default_seeds_goal_needs_every_seed_at_the_goal():
     assert common.goals_for("default_seeds", few)[0]["met"] is None
     quick = {**full, "mode": "quick"}
     assert all(g["met"] is None for g in common.goals_for("default_seeds", quick))
+
+
+def test_default_seeds_variants_have_no_goal_and_goals_keep_their_dates():
+    """A variant run (``VARIANT_RUNS``) is shown with its seeds' verdict but makes no goal; a
+    merged game keeps its own date in the goals table."""
+    from benchmarks import default_seeds
+
+    def game(name, met, **kw):
+        rows = [{"seed": s, "expert_success": 1.0, "learner_success": 0.95} for s in range(8)]
+        return {"game": name, "seeds": list(range(8)), "rows": rows, "seeds_met": 8 - (not met),
+                "all_met": met, "learner_min": 0.95, **kw}
+
+    r = {"mode": "full", "games": [game("breakout", True, measured="2026-12-18 06:47 UTC"),
+                                   game("breakout-sinks", False, measured="2026-12-25 01:00 UTC")]}
+    goals = {g["id"]: g for g in common.goals_for("default_seeds", r)}
+    assert set(goals) == {f"seeds_{k}" for k in common.DEFAULT_RUNS}
+    assert goals["seeds_breakout"]["met"] is True
+    assert goals["seeds_breakout"]["measured"] == "2026-12-18 06:47 UTC"
+    assert default_seeds._every(r["games"][1]) == "no (a variant: no goal)"
+    assert default_seeds._every(r["games"][0]) == "met"
+    assert set(common.VARIANT_RUNS) <= set(default_seeds.GAMES)
+    assert not set(common.VARIANT_RUNS) & set(common.DEFAULT_RUNS)
 
 
 def test_craft_goal_and_table_show_the_like_for_like_run():
