@@ -559,6 +559,11 @@ class DefaultRun:
     command: str
     goal: tuple[float, float]
 
+    def seed_met(self, row: dict[str, Any]) -> bool:
+        """Whether one seed's row (``expert_success``, ``learner_success``) is at the goal."""
+        return (row["expert_success"] >= self.goal[0]
+                and row["learner_success"] >= self.goal[1])
+
 
 #: every default run judged over seeds 0-7, by key (goal ``seeds_<key>``): each game's, and
 #: Sapientino's with the continuous (brax) learner
@@ -1184,10 +1189,9 @@ def _goals_default_seeds(r: dict[str, Any]) -> list[dict[str, Any]]:
         if e is None or result_mode(r) != "full" or e["seeds"] != list(range(8)):
             out.append(goal(f"seeds_{key}", "not measured (seeds 0-7 not run)", None))
             continue
-        want = DEFAULT_RUNS[key].goal
         misses = [f"seed {x['seed']} (expert {x['expert_success']:.3f}, learner "
                   f"{x['learner_success']:.3f})" for x in e["rows"]
-                  if x["expert_success"] < want[0] or x["learner_success"] < want[1]]
+                  if not DEFAULT_RUNS[key].seed_met(x)]
         figure = (f"{e['seeds_met']} of 8 seeds at the goal; least learner success "
                   f"{e['learner_min']:.3f}" + (f"; below it: {', '.join(misses)}" if misses
                                                else ""))

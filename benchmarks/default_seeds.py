@@ -50,10 +50,8 @@ def run_game(key: str, seeds: list[int], small: bool, tmp: Path) -> dict[str, An
     folder = sweep_folder("RBIL_DEFAULT_SEEDS_DIR", "runs/default_seeds", key, tmp, small)
     res = sweep(d.game, None, seeds, out_dir=folder, config={**d.config, "quick": small},
                 progress=print)
-    want_expert, want_learner = d.goal
     rows = sorted(res.rows, key=lambda r: r["seed"])
-    ok = [r["expert_success"] >= want_expert and r["learner_success"] >= want_learner
-          for r in rows]
+    ok = [d.seed_met(r) for r in rows]
     learner = [r["learner_success"] for r in rows]
     return {"game": key, "task": rows[0]["task"], "seeds": [r["seed"] for r in rows],
             "rows": rows, "seeds_met": int(sum(ok)), "all_met": all(ok),

@@ -295,9 +295,6 @@ class _Breakout(Environment):
                     f"params.{f}={getattr(params, f)} does not match the env's {f}="
                     f"{getattr(self, f)}; build both with make(name, {f}=...)"
                 )
-        start = getattr(params, "random_start", True)
-        if not isinstance(start, bool | np.bool_ | jax.Array):
-            raise ValueError(f"random_start must be a bool, got {start!r}")
         if isinstance(params.max_steps_in_episode, int | np.integer) and (
             params.max_steps_in_episode < 1
         ):
@@ -504,6 +501,11 @@ class BreakoutBall(_Breakout):
 
     def default_horizon(self) -> int:
         return 64 * self.rows * self.cols
+
+    def validate_params(self, params: Any) -> None:
+        super().validate_params(params)
+        if not isinstance(params.random_start, bool | np.bool_ | jax.Array):
+            raise ValueError(f"random_start must be a bool, got {params.random_start!r}")
 
     def observation_space(self, params: Any = None) -> Box:
         n = (self.width - self.paddle_width + 1) + self.width + self.height + 5
