@@ -297,12 +297,12 @@ def test_a_sweep_killed_inside_a_batch_resumes_it(line_game, tmp_path, monkeypat
                      bolt="true", batch_seeds=2)
     real, lines = batched.train_seeds, []
 
-    def killed(trainer, n, ks, ckpt, chunk, budget, progress):
+    def killed(trainer, n, ks, ckpt, chunk, budget, progress, checks):
         def say(line):
             lines.append(line)
             if len(lines) == 2:
                 raise KeyboardInterrupt
-        return real(trainer, n, ks, ckpt, chunk, budget, say)
+        return real(trainer, n, ks, ckpt, chunk, budget, say, checks)
 
     monkeypatch.setattr(batched, "train_seeds", killed)
     with pytest.raises(KeyboardInterrupt):

@@ -34,11 +34,13 @@ from rbil_jax.learners.ppo import check_finite
 from rbil_jax.pipeline.rollout import where_rows
 from rbil_jax.pipeline.training import (
     Budget,
+    TargetCheck,
     concat,
     next_reason,
     run_end,
     save_run,
     stop_reason,
+    with_check_column,
 )
 
 
@@ -87,17 +89,21 @@ def _chunk_fn(trainer: Any) -> Callable:
 
 
 def _reasons(trainer: Any, runner: Any, metrics: list[list[dict[str, np.ndarray]]],
-             n_total: int, budget: Budget | None) -> tuple[Any, list[str | None], list[int]]:
+             n_total: int, budget: Budget | None, checks: list[TargetCheck] | None = None,
+             say: Callable[[str], None] | None = None) -> tuple[Any, list[str | None], list[int]]:
     """``(runner, why, ends)`` of a batch: each seed's :func:`~rbil_jax.pipeline.training
     .next_reason` (a seed the plateau rule would stop starts its polishing phase instead, the
-    other rows kept) and the update its run ends at the latest."""
-    if getattr(trainer, "polish", None) is None:
+    other rows kept; a seed's ``"target"`` stop stands where its check of ``checks`` confirms
+    it) and the update its run ends at the latest."""
+    if getattr(trainer, "polish", None) is None and checks is None:
         return runner, [stop_reason(m, _updates(m), n_total, budget) for m in metrics], (
             [n_total] * len(metrics))
     why, ends, start = [], [], np.zeros(jax.tree.leaves(runner)[0].shape[0], bool)
     for s, m in enumerate(metrics):
         row = jax.tree.map(lambda x, s=s: x[s], runner)
-        new, r = next_reason(trainer, row, m, _updates(m), n_total, budget)
+        check = None if checks is None else checks[s]
+        tell = None if say is None else (lambda t, s=s: say(f"seed index {s}: {t}"))
+        new, r = next_reason(trainer, row, m, _updates(m), n_total, budget, check, tell)
         start[s] = new is not row
         why.append(r)
         ends.append(run_end(trainer, new, n_total))
@@ -110,11 +116,14 @@ def _reasons(trainer: Any, runner: Any, metrics: list[list[dict[str, np.ndarray]
 
 def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Path | None = None,
                 chunk_updates: int = 20, budget: Budget | None = None,
-                progress: Callable[[str], None] | None = None) -> list[SeedRun]:
+                progress: Callable[[str], None] | None = None,
+                checks: list[TargetCheck] | None = None) -> list[SeedRun]:
     """Train ``trainer`` (``init``, ``update``: a learner's trainer) for each of ``keys``
     (``[S]`` keys, one per seed) in one vmapped program, in chunks of ``chunk_updates``, each
     seed until ``budget`` stops it (or ``num_updates``), checkpointing the whole batch after
-    each chunk into ``checkpoint`` and resuming from it when it exists.
+    each chunk into ``checkpoint`` and resuming from it when it exists. With ``checks`` (one
+    :class:`~rbil_jax.pipeline.training.TargetCheck` per key), a seed stops at the target only
+    where its check confirms it, as :func:`~rbil_jax.pipeline.training.train_chunked` does.
 
     Returns:
       one :class:`SeedRun` per key, in order.
@@ -133,8 +142,10 @@ def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Pat
     if checkpoint is not None and checkpoint.exists():
         runner, metrics = load_batch(checkpoint, runner, n_seeds)
         runner = jax.device_put(runner, sharding)
+        if checks is not None:
+            metrics = [[with_check_column(c) for c in m] for m in metrics]
     run, say, t0 = _chunk_fn(trainer), progress or (lambda s: None), time.perf_counter()
-    runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget)
+    runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget, checks, say)
     while any(r is None for r in why):
         active = np.asarray([r is None for r in why] + [False] * (padded - n_seeds))
         done = max(_updates(m) for m, r in zip(metrics, why, strict=True) if r is None)
@@ -144,8 +155,8 @@ def train_seeds(trainer: Any, num_updates: int, keys: jax.Array, checkpoint: Pat
         for s in np.flatnonzero(active):
             mine = {k: v[s] for k, v in m.items()}
             check_finite(mine)
-            metrics[s].append(mine)
-        runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget)
+            metrics[s].append(with_check_column(mine) if checks is not None else mine)
+        runner, why, ends = _reasons(trainer, runner, metrics, n_total, budget, checks, say)
         if checkpoint is not None:
             save_batch(checkpoint, runner, metrics)
         say(f"{sum(r is None for r in why)} of {n_seeds} seeds training; "
@@ -237,8 +248,11 @@ def train_cells(batch: Batch, progress: Callable[[str], None] | None = None) -> 
     cfg = batch.configs[0]
     b = stages.bolted_trainer(cfg, batch.role, batch.dfa)
     keys = jnp.stack([train_key(c, batch.role) for c in batch.configs])
+    check = stages.target_check(cfg, b, batch.dfa, keys[0])  # one rollout program for all
+    checks = None if check is None else [
+        dataclasses.replace(check, key=stages.check_key(k)) for k in keys]
     runs = train_seeds(b.trainer, b.config.num_updates, keys, batch.checkpoint,
-                       cfg.chunk_updates, cfg.budget, progress)
+                       cfg.chunk_updates, cfg.budget, progress, checks)
     for folder, r in zip(batch.folders, runs, strict=True):
         path = folder / "checkpoints" / f"{batch.role}.msgpack"
         if path.exists():  # written before this batch's run was killed

@@ -39,7 +39,7 @@ TRACE_STOPS = ("accept", "recover", "accept_or_fail")
 #: the training bolts' terminations (``ImitationConfig.terminate_on``)
 TERMINATIONS = ("accept", "accept_or_fail")
 #: quick budgets (tests, notebooks, smoke runs): the whole pipeline in well under a minute
-QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64)
+QUICK = dict(n_episodes=128, eval_episodes=64, heldout_episodes=64, target_check_episodes=64)
 QUICK_PPO = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32, num_minibatches=4)
 #: the most episodes (``n_episodes``, ``eval_episodes``, ``heldout_episodes``) a run may ask for
 MAX_EPISODES = 1_000_000
@@ -122,6 +122,10 @@ class ImitationConfig:
         maximum (:class:`rbil_jax.pipeline.training.Budget`): the training goal success over
         the last window of updates reaches ``target_success``, or it has not risen for a
         ``patience`` share of the maximum updates.
+      target_check_episodes: before a stop at ``target_success``, this many fresh episodes of
+        the policy training would return, judged by the agent's own bolt, must reach it too
+        (:class:`~rbil_jax.pipeline.training.TargetCheck`), else training goes on; 0: no check
+        (the training success alone stops it).
       quick: tiny budgets (:data:`QUICK`, :data:`QUICK_PPO`), for tests and smoke runs.
       chunk_updates: PPO updates between checkpoints.
       learner: ``"grid"`` (the game's variant B, PPO) or ``"continuous"`` (sapientino only:
@@ -173,6 +177,7 @@ class ImitationConfig:
     env_overrides: dict = dataclasses.field(default_factory=dict)
     target_success: float = 0.97
     patience: float = 0.3
+    target_check_episodes: int = 500
     quick: bool = False
     chunk_updates: int = 20
     learner: str = "grid"
@@ -214,6 +219,9 @@ class ImitationConfig:
             if not 1 <= int(getattr(self, name)) <= MAX_EPISODES:
                 raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
                                  f"{getattr(self, name)}")
+        if not 0 <= int(self.target_check_episodes) <= MAX_EPISODES:
+            raise ValueError(f"target_check_episodes must be in [0, {MAX_EPISODES}], got "
+                             f"{self.target_check_episodes}")
         check_options(self.algorithm, self.oracle, self.passive, self.dfa_options)
         if (self.label_noise or self.fluent_noise) and not tolerates_conflicts(self.algorithm,
                                                                               self.oracle):

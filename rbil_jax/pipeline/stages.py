@@ -34,10 +34,12 @@ from rbil_jax.pipeline import rollout as ro
 from rbil_jax.pipeline.config import ImitationConfig, agent_config
 from rbil_jax.pipeline.games import get_game
 from rbil_jax.pipeline.monitor import Monitor
-from rbil_jax.pipeline.training import train_chunked
+from rbil_jax.pipeline.training import TargetCheck, train_chunked
 
 #: a :class:`~rbil_jax.pipeline.monitor.Monitor`, a function of lines (e.g. ``print``) or None
 Progress = Any
+#: what :func:`target_check` folds into an agent's training key for its checks' key
+CHECK_SALT = 0x7A26
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,8 +217,32 @@ def train_bolted(cfg: ImitationConfig, role: str, dfa: DFA, key: jax.Array,
     b = bolted_trainer(cfg, role, dfa, overrides, algo)
     policy, metrics, reason = train_chunked(b.trainer, b.config.num_updates, key, checkpoint,
                                             cfg.chunk_updates, Monitor.of(progress),
-                                            label or role, cfg.budget)
+                                            label or role, cfg.budget,
+                                            target_check(cfg, b, dfa, key))
     return b.trained(policy, metrics, reason)
+
+
+def target_check(cfg: ImitationConfig, b: BoltedTrainer, dfa: DFA,
+                 key: jax.Array) -> TargetCheck | None:
+    """The :class:`~rbil_jax.pipeline.training.TargetCheck` of the agent ``b`` trained with
+    ``key`` behind a bolt on ``dfa``: ``cfg.target_check_episodes`` fresh episodes of its
+    sampled actions on the bolted env, judged by ``dfa`` (one compiled rollout for every
+    check), with a key drawn from ``key``; ``None`` with 0 episodes."""
+    n = int(cfg.target_check_episodes)
+    if n == 0:
+        return None
+    run = ro.rollout_fn(b.benv, b.params, lambda p, k, obs: b.trainer.actor(p, False)(k, obs), n)
+    names = b.benv.fluent_names
+
+    def play(policy: Any, k: jax.Array) -> float:
+        return float(ro.judge(run(k, policy), dfa, names).mean())
+
+    return TargetCheck(play, check_key(key))
+
+
+def check_key(key: jax.Array) -> jax.Array:
+    """The key of the target checks of an agent trained with ``key``."""
+    return jax.random.fold_in(key, CHECK_SALT)
 
 
 def train_probe_agent(cfg: ImitationConfig, dfa: DFA, key: jax.Array,

@@ -1,10 +1,12 @@
 """A learner's training in chunks of updates, checkpointed after each chunk and resumable, and
-the rule that stops it once success stops rising (:class:`Budget`)."""
+the rule that stops it once success stops rising (:class:`Budget`), with fresh episodes of the
+policy it would return played before a stop at the target (:class:`TargetCheck`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +47,10 @@ class Budget:
             if not (isinstance(v, int | float) and lo < v <= hi):
                 raise ValueError(f"Budget.{name} must be in ({lo}, {hi}], got {v!r}")
 
-    def stop(self, success: np.ndarray, n_total: int) -> str | None:
+    def stop(self, success: np.ndarray, n_total: int, reach: bool = True) -> str | None:
         """Why to stop after the updates of ``success`` (``float[n]``, NaN where no episode
-        ended), or ``None``: ``"target"``, ``"plateau"``, or ``"budget"`` at ``n_total``."""
+        ended), or ``None``: ``"target"`` (not with ``reach`` false: the rules but the
+        target's), ``"plateau"``, or ``"budget"`` at ``n_total``."""
         n = len(success)
         if n >= n_total:
             return "budget"
@@ -55,7 +58,7 @@ class Budget:
         if n < w:
             return None
         means = _windowed(np.asarray(success, np.float64), w)
-        if means[-1] >= self.target:
+        if reach and means[-1] >= self.target:
             return "target"
         ref, last = means[0], 0  # the level of the last gain, and where it was reached
         for i, m in enumerate(means):
@@ -65,6 +68,54 @@ class Budget:
         if seen and len(means) - 1 - last >= max(1, round(self.patience * n_total)):
             return "plateau"
         return None
+
+
+#: the per-update metric that holds a :class:`TargetCheck`'s success (NaN where none ran)
+CHECK = "target_check"
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetCheck:
+    """Fresh episodes of the policy a run would return, played before it stops at the target.
+
+    The budget's training success is that of the policies that played each rollout, before
+    their updates; the policy returned is the one after the last update, which no rollout
+    played, and PPO's iterates can differ by several points of success from one update to
+    the next. So a ``"target"`` stop stands only where this check's success of the returned
+    policy also reaches the target; else training goes on (the plateau rule and the maximum
+    still stop it).
+
+    Attributes:
+      play: ``play(policy, key) -> float``, the success rate of fresh episodes of the policy
+        (by the bolt's own DFA: the one its training reward comes from).
+      key: the run's check key; the check after update ``u`` plays with
+        ``jax.random.fold_in(key, u)``, so a resumed run checks as the run it resumes.
+    """
+
+    play: Callable[[Any, jax.Array], float]
+    key: jax.Array
+
+    def success(self, policy: Any, update: int) -> float:
+        return float(self.play(policy, jax.random.fold_in(self.key, update)))
+
+
+def check_success(policy: Callable[[], Any], chunks: list[dict[str, np.ndarray]], done: int,
+                  check: TargetCheck) -> float:
+    """``check``'s success of ``policy()`` (the params the run would return after ``done``
+    updates): the one in the last row of ``chunks``' :data:`CHECK` column where it holds one
+    (a resumed run's), else a new one, written there."""
+    last = chunks[-1][CHECK]
+    if not np.isfinite(last[-1]):
+        last[-1] = check.success(policy(), done)
+    return float(last[-1])
+
+
+def with_check_column(chunk: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``chunk`` with a :data:`CHECK` column (NaN: no check ran) where it has none."""
+    if CHECK in chunk:
+        return chunk
+    n = len(np.atleast_1d(chunk["env_steps"]))
+    return {**chunk, CHECK: np.full(n, np.nan, np.float32)}
 
 
 def _windowed(x: np.ndarray, w: int) -> np.ndarray:
@@ -85,14 +136,17 @@ def train_chunked(
     monitor: Any = None,
     label: str = "",
     budget: Budget | None = None,
+    check: TargetCheck | None = None,
 ) -> tuple[Any, dict[str, np.ndarray], str]:
     """Run up to ``num_updates`` updates of a learner's ``trainer`` (``init``, ``update``,
     ``policy``: :class:`rbil_jax.learners.ppo.Trainer`'s fields) in chunks of
     ``chunk_updates``, checkpointing the runner and the metrics so far after each chunk (one
     msgpack file, written atomically) and resuming from ``checkpoint`` when it exists. With a
-    ``budget``, stop after the first chunk its rule says to (:meth:`Budget.stop`). After each
+    ``budget``, stop after the first chunk its rule says to (:meth:`Budget.stop`), a stop at
+    the target only where ``check`` confirms it (:class:`TargetCheck`; its success is kept in
+    the metrics' :data:`CHECK` column, NaN on the updates it did not follow). After each
     chunk the :class:`~rbil_jax.pipeline.monitor.Monitor` ``monitor`` gets the chunk's
-    per-update metrics (as stage ``label``) and the progress so far.
+    per-update metrics (as stage ``label``), the progress so far and the check's outcome.
 
     Returns:
       ``(policy params, metrics, reason)``: numpy metrics, one row per update run (without a
@@ -110,17 +164,20 @@ def train_chunked(
     metrics: list[dict[str, np.ndarray]] = []
     if checkpoint is not None and checkpoint.exists():
         runner, saved = load_run(checkpoint, runner)
-        metrics = [saved]
+        metrics = [with_check_column(saved) if check is not None else saved]
     done, t0 = int(runner.update), time.perf_counter()
-    runner, why = next_reason(trainer, runner, metrics, done, n_total, budget)
+    say = monitor.note if monitor is not None else None
+    runner, why = next_reason(trainer, runner, metrics, done, n_total, budget, check, say)
     while why is None:
         n = min(chunk, run_end(trainer, runner, n_total) - done)
         runner, m = run(runner, n)
         m = {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+        m = with_check_column(m) if check is not None else m
         check_finite(m)
         metrics.append(m)
         done += n
-        if checkpoint is not None:
+        runner, why = next_reason(trainer, runner, metrics, done, n_total, budget, check, say)
+        if checkpoint is not None:  # after the rule: the runner and its check are saved
             save_run(checkpoint, runner, concat(metrics))
         if monitor is not None:
             monitor.metrics(label, m)
@@ -128,13 +185,12 @@ def train_chunked(
             monitor.advance(steps, success=float(m["goal_success"][-1]),
                             ret=float(m["episode_return"][-1]),
                             steps_per_s=float(steps / max(time.perf_counter() - t0, 1e-9)))
-        runner, why = next_reason(trainer, runner, metrics, done, n_total, budget)
     return trainer.policy(runner), concat(metrics), why
 
 
 def stop_reason(chunks: list[dict[str, np.ndarray]], done: int, n_total: int,
                 budget: Budget | None, polish_from: int | None = None,
-                polish_updates: int = 0) -> str | None:
+                polish_updates: int = 0, reach: bool = True) -> str | None:
     """Why training stops after ``done`` of ``n_total`` updates whose metrics are ``chunks``
     (``"budget"`` at ``n_total``, else ``budget``'s rule: :meth:`Budget.stop`), or ``None``
     to go on.
@@ -142,13 +198,13 @@ def stop_reason(chunks: list[dict[str, np.ndarray]], done: int, n_total: int,
     A run whose polishing phase began at update ``polish_from`` (of ``polish_updates``
     updates) ends when the phase does (``"plateau"`` if that is before ``n_total``: the
     phase was started by the plateau rule) or on reaching the target; the plateau rule does
-    not stop a polish."""
+    not stop a polish. With ``reach`` false the target does not stop it (:meth:`Budget.stop`)."""
     end = n_total if polish_from is None else min(n_total, polish_from + polish_updates)
     if done >= end:
         return "budget" if end >= n_total else "plateau"
     if budget is None or not chunks:
         return None
-    why = budget.stop(concat(chunks)["goal_success"], n_total)
+    why = budget.stop(concat(chunks)["goal_success"], n_total, reach)
     return None if why == "plateau" and polish_from is not None else why
 
 
@@ -160,14 +216,26 @@ def run_end(trainer: Any, runner: Any, n_total: int) -> int:
 
 
 def next_reason(trainer: Any, runner: Any, chunks: list[dict[str, np.ndarray]], done: int,
-                n_total: int, budget: Budget | None) -> tuple[Any, str | None]:
-    """``(runner, why)``: :func:`stop_reason` for one runner (no seed axis), except that where
-    the plateau rule would stop a trainer that has a polishing phase not yet begun
-    (``trainer.polish``), the phase starts now instead (the returned runner) and training
-    goes on."""
+                n_total: int, budget: Budget | None, check: TargetCheck | None = None,
+                say: Callable[[str], None] | None = None) -> tuple[Any, str | None]:
+    """``(runner, why)``: :func:`stop_reason` for one runner (no seed axis), except that a
+    ``"target"`` stop stands only where ``check`` confirms it (:func:`check_success`, its
+    outcome told to ``say``; else the other rules decide), and that where the plateau rule
+    would stop a trainer that has a polishing phase not yet begun (``trainer.polish``), the
+    phase starts now instead (the returned runner) and training goes on."""
     can = getattr(trainer, "polish", None) is not None
     start = trainer.polish_from(runner) if can else None
-    why = stop_reason(chunks, done, n_total, budget, start, trainer.polish_updates if can else 0)
+    rule = (chunks, done, n_total, budget, start, trainer.polish_updates if can else 0)
+    why = stop_reason(*rule)
+    if why == "target" and check is not None:
+        success = check_success(lambda: trainer.policy(runner), chunks, done, check)
+        if success < budget.target:
+            why = stop_reason(*rule, reach=False)
+        if say is not None:
+            verdict = "stop" if why == "target" else "the target does not stop it"
+            say(f"target check after {int(chunks[-1]['env_steps'][-1]):,} env steps: fresh "
+                f"episodes of the current policy succeed {success:.3f} (target "
+                f"{budget.target}): {verdict}")
     if why == "plateau" and can and start is None:
         return trainer.polish(runner), None
     return runner, why
