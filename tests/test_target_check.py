@@ -176,3 +176,42 @@ def test_the_pipeline_check_plays_the_agents_bolted_env():
     assert check.play(policy, k) == got
     assert stages.target_check(dataclasses.replace(cfg, target_check_episodes=0), b, dfa,
                                key) is None
+
+
+def test_budget_without_reach_never_stops_at_the_target():
+    done = np.ones(20)
+    assert BUDGET.stop(done, 100) == "target"
+    assert BUDGET.stop(done, 100, reach=False) is None
+    assert BUDGET.stop(np.ones(60), 100, reach=False) == "plateau"
+
+
+@pytest.fixture
+def line_game():
+    from test_games import line_game
+
+    from rbil_jax.pipeline import games
+
+    games.register_game(line_game())
+    yield "line"
+    games._GAMES.pop("line", None)
+
+
+def test_a_run_reports_its_checks(line_game, tmp_path):
+    """The toy line game's expert reaches the target well before its budget: the stop follows
+    a passed check, which the report's curve and metrics.jsonl hold on its update only."""
+    import json
+
+    from rbil_jax.pipeline import imitate
+
+    cfg = {"algorithm": "rpni", "eval_episodes": 64, "n_episodes": 128, "heldout_episodes": 64,
+           "refine_rounds": 0, "target_check_episodes": 100}
+    report = imitate(line_game, cfg, out_dir=tmp_path / "run", progress=None)
+    e = report["expert"]
+    assert e["stop_reason"] == "target" and e["env_steps"] < e["max_env_steps"]
+    checks = e["curve"][CHECK]
+    assert len(checks) == len(e["curve"]["env_steps"])
+    assert checks[-1] >= 0.97 and all(c is None or c < 0.97 for c in checks[:-1])
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    logged = [r["values"][CHECK] for r in rows if r.get("stage") == "expert"
+              and r["kind"] == "metrics"]
+    assert logged == checks

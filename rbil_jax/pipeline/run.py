@@ -25,6 +25,7 @@ from rbil_jax.pipeline.games import get_game
 from rbil_jax.pipeline.loggers import make_loggers
 from rbil_jax.pipeline.monitor import JsonlLogger, Monitor, report_figures
 from rbil_jax.pipeline.rollout import Episodes
+from rbil_jax.pipeline.training import CHECK
 
 
 @dataclasses.dataclass
@@ -521,6 +522,8 @@ def trained_entry(trained: stages.Trained, ev: dict) -> dict[str, Any]:
 
 def curve(metrics: dict[str, np.ndarray]) -> dict[str, list]:
     """The report's learning curve: env steps and per-update success, failure, return and
-    episode length (NaN, ``null`` in the report, where no episode ended)."""
-    keep = ("env_steps", "episode_return", "goal_success", "failure", "episode_length")
+    episode length (NaN, ``null`` in the report, where no episode ended), and the target
+    checks' successes (:data:`~rbil_jax.pipeline.training.CHECK`, ``null`` on the updates no
+    check followed) where the run had them."""
+    keep = ("env_steps", "episode_return", "goal_success", "failure", "episode_length", CHECK)
     return {k: np.asarray(metrics[k]).tolist() for k in keep if k in metrics}
