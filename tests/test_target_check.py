@@ -215,3 +215,15 @@ def test_a_run_reports_its_checks(line_game, tmp_path):
     logged = [r["values"][CHECK] for r in rows if r.get("stage") == "expert"
               and r["kind"] == "metrics"]
     assert logged == checks
+
+
+def test_a_check_writes_into_a_read_only_column():
+    """A checkpoint's arrays may come back read-only: the check's success is written into a
+    copy that replaces the column."""
+    from rbil_jax.pipeline.training import check_success
+
+    col = np.full(3, np.nan, np.float32)
+    col.setflags(write=False)
+    chunk = {"env_steps": np.arange(3), CHECK: col}
+    got = check_success(lambda: 7, [chunk], 3, TargetCheck(lambda p, k: 0.25, KEY))
+    assert got == 0.25 and chunk[CHECK][-1] == 0.25 and np.isnan(col[-1])

@@ -104,10 +104,12 @@ def check_success(policy: Callable[[], Any], chunks: list[dict[str, np.ndarray]]
     """``check``'s success of ``policy()`` (the params the run would return after ``done``
     updates): the one in the last row of ``chunks``' :data:`CHECK` column where it holds one
     (a resumed run's), else a new one, written there."""
-    last = chunks[-1][CHECK]
-    if not np.isfinite(last[-1]):
-        last[-1] = check.success(policy(), done)
-    return float(last[-1])
+    col = chunks[-1][CHECK]
+    if not np.isfinite(col[-1]):
+        col = np.array(col, np.float32)  # a copy: a loaded checkpoint's arrays may be read-only
+        col[-1] = check.success(policy(), done)
+        chunks[-1][CHECK] = col
+    return float(col[-1])
 
 
 def with_check_column(chunk: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
