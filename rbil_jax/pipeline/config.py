@@ -215,13 +215,11 @@ class ImitationConfig:
             if role == "expert" or self.learner == "grid":
                 agent_config(getattr(self, f"{role}_algo"), game.env_name(role),
                              getattr(self, f"{role}_ppo"), self.quick)
-        for name in ("n_episodes", "eval_episodes", "heldout_episodes", "chunk_updates"):
-            if not 1 <= int(getattr(self, name)) <= MAX_EPISODES:
-                raise ValueError(f"{name} must be in [1, {MAX_EPISODES}], got "
+        for name, lo in (("n_episodes", 1), ("eval_episodes", 1), ("heldout_episodes", 1),
+                         ("chunk_updates", 1), ("target_check_episodes", 0)):
+            if not lo <= int(getattr(self, name)) <= MAX_EPISODES:
+                raise ValueError(f"{name} must be in [{lo}, {MAX_EPISODES}], got "
                                  f"{getattr(self, name)}")
-        if not 0 <= int(self.target_check_episodes) <= MAX_EPISODES:
-            raise ValueError(f"target_check_episodes must be in [0, {MAX_EPISODES}], got "
-                             f"{self.target_check_episodes}")
         check_options(self.algorithm, self.oracle, self.passive, self.dfa_options)
         if (self.label_noise or self.fluent_noise) and not tolerates_conflicts(self.algorithm,
                                                                               self.oracle):
