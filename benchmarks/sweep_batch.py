@@ -4,9 +4,9 @@ their seeds vmapped: ``rbil_jax.pipeline.batched``), taking turns, each sweep th
 in a fresh process with a fresh compile cache, timed by the wall clock from start to exit.
 
 Per sweep: the wall seconds and each cell's success by the true DFA (expert and learner); the
-batched cells' figures differ from the one-by-one cells' at the level of float rounding (a
-vmapped matmul rounds differently), so both columns are shown. The speed-up is the median of
-the per-round ratios.
+batched cells' runs are not the one-by-one cells' (a vmapped matmul rounds differently, and
+training goes down another path from there), so both columns are shown. The speed-up is the
+median of the per-round ratios.
 
     python -m benchmarks.sweep_batch            # sapientino's default run, seeds 0-3, 2 rounds
     python -m benchmarks.sweep_batch --quick    # seeds 0-1, quick budgets, true bolt, q_crm
@@ -83,8 +83,9 @@ def markdown(r: dict[str, Any]) -> str:
         "are equal in another, their seeds vmapped.", "",
         md_table(["round", "one by one s", "batched s", "speed-up",
                   "learner success per seed (one by one / batched)"], rows), "",
-        f"Median per-round speed-up: {r['ratio_median']:.2f}x. The batched cells' figures "
-        "differ from the one-by-one cells' at float rounding. Batched stages per round: "
+        f"Median per-round speed-up: {r['ratio_median']:.2f}x. The batched cells' runs are "
+        "not the one-by-one cells': a vmapped matmul rounds differently, and training goes "
+        "down another path from there. Batched stages per round: "
         + "; ".join(f"round {x['round']}: " + ", ".join(
             f"{b['role']}s of seeds {b['seeds'][0]}-{b['seeds'][-1]} "
             f"{b['wall_s']:.0f} s" for b in x["batched"]["batches"]) for x in r["rounds"])
