@@ -51,3 +51,16 @@ def crashing_learner(monkeypatch):
 
     monkeypatch.setattr(stages, "train_learner", crash)
     return real
+
+
+@pytest.fixture
+def line_game():
+    """The toy ``line`` game (``test_games.line_game``) registered for one test; yields its
+    name."""
+    from test_games import line_game
+
+    from rbil_jax.pipeline import games
+
+    games.register_game(line_game())
+    yield "line"
+    games._GAMES.pop("line", None)

@@ -228,17 +228,6 @@ def test_the_seed_axis_is_sharded_over_two_host_devices():
 LINE = {"quick": True, "algorithm": "rpni", "chunk_updates": 2, "eval_episodes": 32}
 
 
-@pytest.fixture
-def line_game():
-    from test_games import line_game
-
-    from rbil_jax.pipeline import games
-
-    games.register_game(line_game())
-    yield "line"
-    games._GAMES.pop("line", None)
-
-
 def _figures(report: dict, role: str) -> tuple:
     e = report[role]
     return (e["env_steps"], e["stop_reason"], len(e["curve"]["env_steps"]))

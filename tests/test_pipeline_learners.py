@@ -5,12 +5,11 @@ CRM learner recording each agent's learner and env steps, the CLI's refusal of a
 from __future__ import annotations
 
 import pytest
-from test_games import line_game
 
 from rbil_jax.cli import main
 from rbil_jax.learners.presets import learner_preset
 from rbil_jax.learners.registry import ALGOS
-from rbil_jax.pipeline import ImitationConfig, games, imitate, stages
+from rbil_jax.pipeline import ImitationConfig, imitate, stages
 
 
 def test_unknown_learner_is_refused_naming_the_choices():
@@ -21,15 +20,11 @@ def test_unknown_learner_is_refused_naming_the_choices():
         ImitationConfig(learner="continuous", learner_algo="q_crm")
 
 
-def test_a_tabular_learner_needs_the_tabular_protocol():
-    games.register_game(line_game())
-    try:
-        ImitationConfig(game="line", learner_algo="dqn_crm")  # not tabular: fine
-        for role in ("expert", "learner"):
-            with pytest.raises(ValueError, match="tabular_index"):
-                ImitationConfig(game="line", **{f"{role}_algo": "sarsa_lambda"})
-    finally:
-        games._GAMES.pop("line", None)
+def test_a_tabular_learner_needs_the_tabular_protocol(line_game):
+    ImitationConfig(game=line_game, learner_algo="dqn_crm")  # not tabular: fine
+    for role in ("expert", "learner"):
+        with pytest.raises(ValueError, match="tabular_index"):
+            ImitationConfig(game=line_game, **{f"{role}_algo": "sarsa_lambda"})
 
 
 def test_each_role_gets_its_learners_preset():

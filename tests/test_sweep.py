@@ -294,17 +294,6 @@ def test_cli_runs_a_sweep(fake, tmp_path, capsys):
 LINE = {"quick": True, "algorithm": "rpni"}
 
 
-@pytest.fixture
-def line_game():
-    from test_games import line_game
-
-    from rbil_jax.pipeline import games
-
-    games.register_game(line_game())
-    yield "line"
-    games._GAMES.pop("line", None)
-
-
 def test_a_quick_two_cell_sweep_then_its_resume(line_game, tmp_path, monkeypatch):
     res = sw.sweep(line_game, None, "0-1", out_dir=tmp_path, config=LINE, bolt="true")
     assert [c.name for c in res.ran] == ["left_then_right/seed0", "left_then_right/seed1"]

@@ -185,17 +185,6 @@ def test_budget_without_reach_never_stops_at_the_target():
     assert BUDGET.stop(np.ones(60), 100, reach=False) == "plateau"
 
 
-@pytest.fixture
-def line_game():
-    from test_games import line_game
-
-    from rbil_jax.pipeline import games
-
-    games.register_game(line_game())
-    yield "line"
-    games._GAMES.pop("line", None)
-
-
 def test_a_run_reports_its_checks(line_game, tmp_path):
     """The toy line game's expert reaches the target well before its budget: the stop follows
     a passed check, which the report's curve and metrics.jsonl hold on its update only."""
