@@ -3,8 +3,8 @@
 Subcommands:
 
 - ``rbil run GAME [--out DIR] [--seed N] [--task NAME | --formula F [--logic ltlf|ldlf]]
-  [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--prefixes |
-  --no-prefixes] [--learner grid|continuous] [--expert-algo A] [--learner-algo A]
+  [--algorithm ...] [--oracle ...] [--passive ...] [--trace-stop ...] [--terminate-on ...]
+  [--prefixes | --no-prefixes] [--learner grid|continuous] [--expert-algo A] [--learner-algo A]
   [--episodes N] [--chunk-updates N] [--quick] [--resume]
   [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
   the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--expert-algo`` /
@@ -133,8 +133,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name in ("label_noise", "fluent_noise"):
         if getattr(args, name):
             options[name] = getattr(args, name)
-    for name in ("algorithm", "oracle", "passive", "trace_stop", "learner", "formula", "logic",
-                 "expert_algo", "learner_algo"):
+    for name in ("algorithm", "oracle", "passive", "trace_stop", "terminate_on", "learner",
+                 "formula", "logic", "expert_algo", "learner_algo"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
     if args.prefixes is not None:
@@ -302,6 +302,7 @@ def _add_run(sub: Any) -> None:
     from rbil_jax.pipeline.config import (
         LEARNERS,
         LEARNING_DEFAULTS,
+        TERMINATIONS,
         TRACE_STOPS,
         ImitationConfig,
     )
@@ -337,6 +338,10 @@ def _add_run(sub: Any) -> None:
                    "the expert going on after a wrong step as if it had not happened (recover), "
                    f"or also at the first failure (default {LEARNING_DEFAULTS['trace_stop']}; "
                    f"{per_game})")
+    r.add_argument("--terminate-on", dest="terminate_on", choices=TERMINATIONS,
+                   help="where training episodes end: at the goal, running on in a failure "
+                   "until the horizon (accept), or also at the first failure (accept_or_fail; "
+                   f"default {LEARNING_DEFAULTS['terminate_on']}; {per_game})")
     r.add_argument("--prefixes", dest="prefixes", action="store_true", default=None,
                    help="label every prefix of each episode too (default)")
     r.add_argument("--no-prefixes", dest="prefixes", action="store_false",

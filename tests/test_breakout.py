@@ -638,11 +638,12 @@ def test_every_episode_is_a_feasible_word(name):
     assert accepts_symbols(f, [(), (4, 0, 1, 2), (1, 2, 4)]).all()
 
 
-def test_the_game_learns_its_bolt_with_plain_rpni_and_sinks_on_request():
-    """On the words the expert env gives (each column emptied once) the game's learner, plain
-    RPNI, sends "c1 first" back to the start (the DFA is the task's only on feasible words);
-    with ``sinks`` (which the noise-tolerant form, maxsat, takes too) it is the task's up to
-    its first acceptance, "c1 first" a failure."""
+def test_the_game_learns_its_bolt_with_sinks_and_ends_failed_training_episodes():
+    """On the words the expert env gives (each column emptied once) plain RPNI sends "c1
+    first" back to the start (the DFA is the task's only on feasible words); the game's
+    learner, RPNI with ``sinks`` (which the noise-tolerant form, maxsat, takes too), learns the
+    task up to its first acceptance, "c1 first" a failure. The game's training episodes end
+    at a failure (``terminate_on``), the other games' run on."""
     from itertools import permutations
 
     from rbil_jax.automata.dfa import equivalent, stop_at_accept
@@ -651,18 +652,21 @@ def test_the_game_learns_its_bolt_with_plain_rpni_and_sinks_on_request():
     from rbil_jax.pipeline.config import ImitationConfig
     from rbil_jax.pipeline.stages import learner_options
 
-    assert learner_options(ImitationConfig(game="breakout")) == {"algorithm": "rpni"}
-    sunk = ImitationConfig(game="breakout", dfa_options={"sinks": True})
+    sunk = ImitationConfig(game="breakout")
     assert learner_options(sunk) == {"algorithm": "rpni", "sinks": True}
+    assert sunk.terminate_on == "accept_or_fail"
+    assert ImitationConfig(game="breakout", terminate_on="accept").terminate_on == "accept"
+    assert ImitationConfig(game="minecraft").terminate_on == "accept"
+    unsunk = ImitationConfig(game="breakout", dfa_options={"sinks": False})
+    assert learner_options(unsunk) == {"algorithm": "rpni", "sinks": False}
     cols = [{"c0"}, {"c1"}, {"c2"}]
     words = [list(w[:k]) for w in permutations(cols) for k in range(4)]
     ts = TraceSet(("c0", "c1", "c2"), [w for w in words if w == cols] * 40,  # MDL: enough
                   [w for w in words if w != cols] * 40, drop_empty=True)          # evidence
     true = stop_at_accept(B.TASKS[B.DEFAULT_TASK].dfa())
     twice = [{"c1"}, {"c0"}, {"c1"}, {"c2"}]
-    plain = learn_dfa(ts, **learner_options(ImitationConfig(game="breakout")))
+    plain = learn_dfa(ts, **learner_options(unsunk))
     assert plain.accepts(twice) and not equivalent(stop_at_accept(plain), true)[0]
-    for cfg in (sunk, ImitationConfig(game="breakout", algorithm="maxsat", label_noise=0.1,
-                                      dfa_options={"sinks": True})):
+    for cfg in (sunk, ImitationConfig(game="breakout", algorithm="maxsat", label_noise=0.1)):
         dfa = learn_dfa(ts, **learner_options(cfg))
         assert equivalent(stop_at_accept(dfa), true)[0] and not dfa.accepts(twice)

@@ -163,3 +163,23 @@ def test_run_and_sweep_turn_the_cache_on_and_keep_a_chosen_one(monkeypatch, tmp_
         assert cli.use_compile_cache() == "/chosen"  # a cache already chosen is kept
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_cli_run_terminate_on_goes_over_the_games_default(tmp_path, capsys, monkeypatch):
+    """``--terminate-on`` sets the training bolts' termination; without it a game's default
+    holds (Breakout's ``accept_or_fail``, the pipeline's ``accept`` elsewhere); a value not
+    among the choices exits with code 2."""
+    import rbil_jax.pipeline as pipeline
+
+    seen = []
+    monkeypatch.setattr(pipeline, "imitate", lambda cfg, **kw: seen.append(cfg.terminate_on))
+    for game, flag, want in (("breakout", [], "accept_or_fail"),
+                             ("breakout", ["--terminate-on", "accept"], "accept"),
+                             ("minecraft", [], "accept"),
+                             ("minecraft", ["--terminate-on", "accept_or_fail"], "accept_or_fail")):
+        assert main(["run", game, "--quick", "--out", str(tmp_path / f"{game}{len(seen)}"),
+                     *flag]) == 0
+        assert seen[-1] == want
+    with pytest.raises(SystemExit) as e:
+        main(["run", "breakout", "--terminate-on", "never"])
+    assert e.value.code == 2

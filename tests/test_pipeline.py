@@ -171,9 +171,10 @@ def test_trace_env_after_a_wrong_beep(stop):
 
 
 def test_learning_defaults_are_the_games():
-    """``algorithm``, ``oracle`` and ``trace_stop`` left unset take the game's default (the
-    table's choice: Sapientino L* closed on "recover" episodes, the others RPNI); a value the
-    user gives wins, and the resolved values are what the config (and its digest) records."""
+    """``algorithm``, ``oracle``, ``trace_stop`` and ``terminate_on`` left unset take the
+    game's default (the table's choice: Sapientino L* closed on "recover" episodes, the others
+    RPNI; Breakout's training episodes end at a failure); a value the user gives wins, and the
+    resolved values are what the config (and its digest) records."""
     sap = ImitationConfig(game="sapientino")
     assert (sap.algorithm, sap.oracle, sap.trace_stop) == ("lstar", "closed", "recover")
     mc = ImitationConfig(game="minecraft")
@@ -182,8 +183,14 @@ def test_learning_defaults_are_the_games():
     assert (mine.algorithm, mine.oracle, mine.trace_stop) == ("rpni", "closed", "accept")
     assert sap.to_dict()["algorithm"] == "lstar"
     explicit = ImitationConfig(game="sapientino", algorithm="lstar", oracle="closed",
-                                  trace_stop="recover")
+                                  trace_stop="recover", terminate_on="accept")
     assert explicit.digest() == sap.digest()
+    # terminate_on too: Breakout's training episodes end at a failure, the others' run on
+    assert (sap.terminate_on, mc.terminate_on) == ("accept", "accept")
+    bo = ImitationConfig(game="breakout")
+    assert bo.terminate_on == "accept_or_fail" and bo.to_dict()["terminate_on"] == "accept_or_fail"
+    assert ImitationConfig(game="breakout", terminate_on="accept_or_fail").digest() == bo.digest()
+    assert ImitationConfig(game="breakout", terminate_on="accept").digest() != bo.digest()
 
 
 def test_trace_stop_validation():

@@ -30,8 +30,10 @@ from rbil_jax.learners.registry import TABULAR, check_algo, check_env, has_tabul
 from rbil_jax.pipeline.games import get_game
 
 #: the defaults of the :class:`ImitationConfig` fields a game may choose (``Game.defaults``):
-#: RPNI with prefix labelling on episodes that run on after a failure
-LEARNING_DEFAULTS = {"algorithm": "rpni", "oracle": "open", "trace_stop": "accept"}
+#: RPNI with prefix labelling on episodes that run on after a failure, and training episodes
+#: that run on in a failure too
+LEARNING_DEFAULTS = {"algorithm": "rpni", "oracle": "open", "trace_stop": "accept",
+                     "terminate_on": "accept"}
 #: learner kinds (``ImitationConfig.learner``)
 LEARNERS = ("grid", "continuous")
 #: where collected episodes stop (``ImitationConfig.trace_stop``)
@@ -85,8 +87,8 @@ class ImitationConfig:
       shaping: the bolt's shaping (:data:`rbil_jax.bolt.SHAPING_MODES`), expert and learner.
       fail_reward: the bolt's reward on entering a rejecting sink.
       terminate_on: the training bolts' termination (:data:`TERMINATIONS`; with ``"accept"``
-        a failed episode runs on in the sink until the horizon). Evaluation always stops at
-        acceptance or failure.
+        a failed episode runs on in the sink until the horizon, with ``"accept_or_fail"`` it
+        ends there). Evaluation always stops at acceptance or failure.
       trace_stop: where collected (and held-out) episodes stop (:data:`TRACE_STOPS`):
         ``"accept"`` at the goal or the horizon, so they run on after a failure and the
         negatives show what follows a wrong step; ``"recover"`` as ``"accept"``, but the
@@ -131,10 +133,10 @@ class ImitationConfig:
       learner: ``"grid"`` (the game's variant B, PPO) or ``"continuous"`` (sapientino only:
         the brax robot ``sapientino-continuous`` trained with brax's PPO).
 
-    ``algorithm``, ``oracle`` and ``trace_stop`` left ``None`` take the game's default
-    (``Game.defaults``, else :data:`LEARNING_DEFAULTS`); with ``quick`` the episode counts are
-    capped by :data:`QUICK`. The resolved values are what :meth:`to_dict` and :meth:`digest`
-    record.
+    ``algorithm``, ``oracle``, ``trace_stop`` and ``terminate_on`` left ``None`` take the game's
+    default (``Game.defaults``, else :data:`LEARNING_DEFAULTS`); with ``quick`` the episode
+    counts are capped by :data:`QUICK`. The resolved values are what :meth:`to_dict` and
+    :meth:`digest` record.
 
     Raises:
       ValueError: a value of the wrong type (an ``int`` field given a float or a bool, NaN or
@@ -163,7 +165,7 @@ class ImitationConfig:
     goal_reward: float = 30.0
     shaping: str = "progress"
     fail_reward: float = 0.0
-    terminate_on: str = "accept"
+    terminate_on: str | None = None
     trace_stop: str | None = None
     refine_rounds: int | None = None
     refine_share: float = 0.05

@@ -42,9 +42,9 @@ class Game:
         ``fluents``).
       default_task: the task run when none is named (default: the first).
       defaults: :class:`~rbil_jax.pipeline.config.ImitationConfig` values for this game
-        (e.g. ``algorithm``, ``oracle``, ``trace_stop``, ``expert_ppo``, ``learner_ppo``, and
-        ``dfa_options``, of which each DFA learner gets those it takes), used where the user
-        gives none.
+        (e.g. ``algorithm``, ``oracle``, ``trace_stop``, ``terminate_on``, ``expert_ppo``,
+        ``learner_ppo``, and ``dfa_options``, of which each DFA learner gets those it takes),
+        used where the user gives none.
     """
 
     name: str
@@ -319,9 +319,11 @@ def _our_games() -> list[Callable[[], Game]]:
     def breakout() -> Game:
         from rbil_jax.envs import breakout as m
 
-        # plain RPNI, not sinks=True: see docs/breakout.md, "The learned bolt"
+        # RPNI with sinks, its failed training episodes ending in the sink: see
+        # docs/breakout.md, "The learned bolt"
         return Game("breakout", "breakout-bullets", "breakout-ball", tasks=m.TASKS,
-                    default_task=m.DEFAULT_TASK)
+                    default_task=m.DEFAULT_TASK,
+                    defaults={"dfa_options": {"sinks": True}, "terminate_on": "accept_or_fail"})
 
     return [sapientino, minecraft, breakout]
 
