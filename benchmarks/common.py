@@ -576,11 +576,16 @@ DEFAULT_RUNS = {
         (SUCCESS_GOALS["sapientino"][0], CONTINUOUS_SUCCESS)),
 }
 #: ablations of a default run over the same seeds, shown beside it with no goal of their own:
-#: Breakout's bolt learned with RPNI ``sinks`` (the DFA of the task) instead of plain RPNI
+#: Breakout with its failed training episodes running on in the sink (``terminate_on``
+#: ``"accept"``, the pipeline's default), and also with plain RPNI (no ``sinks``): the
+#: game's defaults before 2026-12-25
 VARIANT_RUNS = {
-    "breakout-sinks": DefaultRun(
-        "breakout", {"dfa_options": {"sinks": True}},
-        "rbil run breakout --dfa-options '{\"sinks\": true}' --seed k",
+    "breakout-runon": DefaultRun(
+        "breakout", {"terminate_on": "accept"},
+        "rbil run breakout --terminate-on accept --seed k", SUCCESS_GOALS["breakout"]),
+    "breakout-plain": DefaultRun(
+        "breakout", {"dfa_options": {"sinks": False}, "terminate_on": "accept"},
+        "rbil run breakout --dfa-options '{\"sinks\": false}' --terminate-on accept --seed k",
         SUCCESS_GOALS["breakout"]),
 }
 # sample efficiency (issue 22): success judged by the true DFA, within the original code's

@@ -4,7 +4,7 @@ For each game, one :func:`rbil_jax.sweep` of its default task and config (what `
 --seed k`` does, the learned bolt included) over the seeds, and one of Sapientino with the
 continuous learner (``sapientino-continuous``: ``rbil run sapientino --learner continuous
 --seed k``), and the ablations of :data:`~benchmarks.common.VARIANT_RUNS` (no goal: e.g.
-``breakout-sinks``, Breakout's bolt learned with RPNI ``sinks``); each cell's row: expert and
+``breakout-plain``, Breakout's defaults before 2026-12-25); each cell's row: expert and
 learner success by the true DFA (the learner's sampled actions, the goal's figure, and greedy), the
 learned DFA's states and equivalence up to acceptance, env steps used and why training
 stopped, wall time. Goal per run: every seed reaches its success goal
@@ -14,7 +14,7 @@ stopped, wall time. Goal per run: every seed reaches its success goal
     python -m benchmarks.default_seeds --games sapientino minecraft   # seeds 0-7 each
     python -m benchmarks.default_seeds --merge --games breakout       # add a game, keep others
     python -m benchmarks.default_seeds --merge --games sapientino-continuous  # the brax learner
-    python -m benchmarks.default_seeds --merge --games breakout breakout-sinks  # the ablation
+    python -m benchmarks.default_seeds --merge --games breakout-runon breakout-plain  # ablations
     python -m benchmarks.default_seeds --quick    # sapientino seed 0, quick budgets (timing)
     python -m benchmarks.default_seeds --smoke    # the same, XLA's cheapest code (plumbing)
 """

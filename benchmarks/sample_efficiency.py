@@ -107,7 +107,7 @@ def bolted_env(env_name: str, gamma: float):
     from rbil_jax.pipeline.config import ImitationConfig
     from rbil_jax.pipeline.stages import bolted, true_task
 
-    cfg = ImitationConfig(game=ENVS[env_name][0])
+    cfg = ImitationConfig(game=ENVS[env_name][0], terminate_on="accept")  # every game alike
     _, dfa = true_task(cfg)
     base, overrides = registered(env_name)
     env, params = make(base, **cfg.env_kwargs, **overrides)

@@ -844,7 +844,7 @@ def _noisy_row(game, seed, noise, learner, eq, stability=None, until_accept=True
 def test_noisy_learning_goals_judge_each_games_noise_tolerant_default():
     assert common.noisy_learner("sapientino") == "lstar (vote)"  # L*, closed oracle
     assert common.noisy_learner("minecraft") == "maxsat (MDL)"  # rpni
-    assert common.noisy_learner("breakout") == "maxsat (MDL)"
+    assert common.noisy_learner("breakout") == "maxsat (MDL, sinks)"  # rpni with sinks
     games = ("sapientino", "minecraft", "breakout")
     rows = [_noisy_row(g, s, p, common.noisy_learner(g), True)
             for g in games for s in range(3) for p in (0.0, 0.05, 0.1)]
@@ -858,7 +858,7 @@ def test_noisy_learning_goals_judge_each_games_noise_tolerant_default():
     rows[-4] |= {"equivalent_until_accept": False, "equivalent_feasible_until_accept": True}
     by = {g["id"]: g for g in common.goals_for("noisy_learning", {"rows": rows})}
     assert rows[-4]["game"] == "breakout" and by["noisy_equivalent_10"]["met"] is False
-    assert ("breakout (maxsat (MDL)) 2/3 seeds, 3/3 on the words its env can produce"
+    assert ("breakout (maxsat (MDL, sinks)) 2/3 seeds, 3/3 on the words its env can produce"
             in by["noisy_equivalent_10"]["figure"])
 
 
@@ -877,12 +877,12 @@ def test_noisy_learning_goals_need_every_seed():
     assert by["noisy_maxsat_time"]["met"] is None
     assert by["noisy_learner_success"]["met"] is None
     ls = [{"game": "sapientino", "seed": 0, "learner": "lstar (vote)", "learner_success": 0.99},
-          {"game": "breakout", "seed": 0, "learner_success": 0.5}]  # no learner: maxsat (MDL)
+          {"game": "breakout", "seed": 0, "learner": "maxsat (MDL, sinks)",
+           "learner_success": 0.5}]
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls})}
     assert got["noisy_learner_success"]["met"] is False  # breakout below 0.9: final
-    # another learner's row (maxsat with sinks) is not breakout's
-    other = [*ls[:1], {"game": "breakout", "seed": 0, "learner": "maxsat (MDL, sinks)",
-                       "learner_success": 0.95}]
+    # another learner's row (no learner named: maxsat (MDL), without sinks) is not breakout's
+    other = [*ls[:1], {"game": "breakout", "seed": 0, "learner_success": 0.95}]
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": other})}
     assert "not measured: minecraft, breakout" in got["noisy_learner_success"]["figure"]
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
@@ -915,7 +915,7 @@ def test_noisy_learning_goals_need_every_seed():
     got = merge(new, r | {"trace_sets": [], "noise_levels": [0.0, 0.2]})
     assert len(got["rows"]) == len(rows) + 1  # breakout seed 0 at 10%: MDL's replaced
     mine = [x for x in got["rows"] if (x["game"], x["seed"], x["noise"]) == ("breakout", 0, 0.1)]
-    assert sorted(x["learner"] for x in mine) == ["edsm_noisy", "maxsat (MDL)"]
+    assert sorted(x["learner"] for x in mine) == ["edsm_noisy", common.noisy_learner("breakout")]
     assert [x["equivalent_until_accept"] for x in mine if x["learner"] != "edsm_noisy"] == [False]
     assert len([x for x in got["rows"] if (x["game"], x["seed"], x["noise"])
                 == ("breakout", 0, 0.2)]) == 2
@@ -1062,7 +1062,7 @@ def test_default_seeds_variants_have_no_goal_and_goals_keep_their_dates():
                 "all_met": met, "learner_min": 0.95, **kw}
 
     r = {"mode": "full", "games": [game("breakout", True, measured="2026-12-18 06:47 UTC"),
-                                   game("breakout-sinks", False, measured="2026-12-25 01:00 UTC")]}
+                                   game("breakout-plain", False, measured="2026-12-25 01:00 UTC")]}
     goals = {g["id"]: g for g in common.goals_for("default_seeds", r)}
     assert set(goals) == {f"seeds_{k}" for k in common.DEFAULT_RUNS}
     assert goals["seeds_breakout"]["met"] is True
