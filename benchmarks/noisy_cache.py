@@ -4,7 +4,9 @@ For one game and seed, :func:`collected` runs the pipeline's stages 1-2 as ``rbi
 does (the game's default config: :func:`rbil_jax.pipeline.stages.train_expert` with key 0 of
 the run's six, :func:`~rbil_jax.pipeline.stages.collect_traces` with key 2, the held-out
 random play with key 3) and stores the episodes' symbols, the held-out alphabet and the
-expert's figures in ``<cache>/<game>_<seed>[_quick].json``, so reruns do not retrain experts.
+expert's figures in ``<cache>/<game>_<seed>[_quick].json``, so reruns do not retrain experts;
+an entry records the digest of the config that collected it, and one collected under other
+defaults (a game's changed since) is collected again.
 :func:`episodes_of` turns a cached entry back into the pipeline's
 :class:`~rbil_jax.pipeline.rollout.Episodes`.
 """
@@ -70,8 +72,8 @@ def collect(game: str, seed: int, quick: bool) -> dict[str, Any]:
     held = stages.heldout_traces(cfg, true, keys[3])
     ep = col.episodes
     return {
-        "version": CACHE_VERSION, "game": game, "seed": int(seed), "quick": bool(quick),
-        "task": task.name, "fluents": list(col.traces.fluents),
+        "version": CACHE_VERSION, "config": cfg.digest(), "game": game, "seed": int(seed),
+        "quick": bool(quick), "task": task.name, "fluents": list(col.traces.fluents),
         "symbols": _symbols(np.asarray(ep.fluents), np.asarray(ep.lengths)),
         "heldout_alphabet": sorted(int(s) for s in held.alphabet()),
         "stats": col.stats, "expert_env_steps": int(expert.env_steps),
@@ -83,13 +85,15 @@ def collect(game: str, seed: int, quick: bool) -> dict[str, Any]:
 
 def collected(game: str, seed: int, quick: bool, cache: Path) -> dict[str, Any]:
     """The cached entry of ``game`` / ``seed`` in ``cache``, collected (and written) first
-    when absent or of an older :data:`CACHE_VERSION`."""
+    when absent, of an older :data:`CACHE_VERSION` or of another config than the game's
+    default now (its ``config`` digest)."""
     from rbil_jax.io import atomic_write_json, read_json
 
     path = Path(cache) / f"{game}_{int(seed)}{'_quick' if quick else ''}.json"
     if path.exists():
         entry = read_json(path)
-        if entry.get("version") == CACHE_VERSION:
+        current = config(game, seed, quick).digest()
+        if entry.get("version") == CACHE_VERSION and entry.get("config") == current:
             return entry
     entry = collect(game, seed, quick)
     path.parent.mkdir(parents=True, exist_ok=True)

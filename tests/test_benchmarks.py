@@ -1019,6 +1019,31 @@ def test_noisy_cache_round_trips_the_episodes():
     assert np.array_equal(ep.fluents, fluents[:, : lengths.max()])
 
 
+def test_noisy_cache_collects_again_under_other_defaults(tmp_path, monkeypatch):
+    """An entry is reused only when it was collected under the config the game's defaults give
+    now (its digest) and the current version; otherwise it is collected and written again."""
+    from benchmarks import noisy_cache
+    from rbil_jax.io import atomic_write_json, read_json
+
+    calls = []
+
+    def fake(game, seed, quick):
+        calls.append((game, seed))
+        return {"version": noisy_cache.CACHE_VERSION, "game": game, "n": len(calls),
+                "config": noisy_cache.config(game, seed, quick).digest()}
+
+    monkeypatch.setattr(noisy_cache, "collect", fake)
+    first = noisy_cache.collected("minecraft", 1, True, tmp_path)
+    assert first["n"] == 1 and noisy_cache.collected("minecraft", 1, True, tmp_path) == first
+    path = tmp_path / "minecraft_1_quick.json"
+    for stale in ({**first, "config": "another"}, {k: v for k, v in first.items() if k != "config"},
+                  {**first, "version": noisy_cache.CACHE_VERSION - 1}):
+        atomic_write_json(path, stale)
+        got = noisy_cache.collected("minecraft", 1, True, tmp_path)
+        assert got["n"] == len(calls) and read_json(path) == got
+    assert len(calls) == 4
+
+
 def test_default_seeds_goal_needs_every_seed_at_the_goal():
     """``seeds_<game>``: met only when seeds 0-7 all reach the game's expert and learner goals;
     a game not run, fewer seeds or a quick run are not measured."""
