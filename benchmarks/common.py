@@ -1131,19 +1131,30 @@ def _noisy_equivalence(r: dict[str, Any], gid: str, levels: list[float],
     return goal(gid, fig + ("" if complete else "; not every game has 3 seeds"), met)
 
 
+def _noisy_learner_success(r: dict[str, Any]) -> dict[str, Any]:
+    """``noisy_learner_success``: every seed's learner run on the DFA of its game's learner
+    (:func:`noisy_learner`) at the game's success goal; a game with no run leaves it open."""
+    ls: dict[str, list] = {}
+    for x in sorted(r.get("learner_success") or [], key=lambda x: x["seed"]):
+        if x.get("learner", UNNAMED_SUCCESS_LEARNER) == noisy_learner(x["game"]):
+            ls.setdefault(x["game"], []).append(x)
+    ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, xs in ls.items() for x in xs]
+    def one(g: str, xs: list) -> str:
+        rates = " / ".join(f"{x['learner_success']:.3f}" for x in xs)
+        seeds = ", ".join(str(x["seed"]) for x in xs)
+        return f"{g} {rates} ({noisy_learner(g)}, seed{'s' if len(xs) > 1 else ''} {seeds})"
+
+    fig = ", ".join(one(g, xs) for g, xs in ls.items())
+    missing = [g for g in SUCCESS_GOALS if g not in ls]
+    return goal("noisy_learner_success", (fig or "not measured yet")
+                + (f"; not measured: {', '.join(missing)}" if ls and missing else ""),
+                False if not all(ok) else (None if missing else True))
+
+
 def _goals_noisy(r: dict[str, Any]) -> list[dict[str, Any]]:
     out = [_noisy_equivalence(r, "noisy_equivalent_10", [0.0, 0.05, 0.1], 0),
            _noisy_equivalence(r, "noisy_equivalent_20", [0.2], 2)]
-    ls = {x["game"]: x for x in r.get("learner_success") or []
-          if x.get("learner", UNNAMED_SUCCESS_LEARNER) == noisy_learner(x["game"])}
-    ok = [x["learner_success"] >= SUCCESS_GOALS[g][1] for g, x in ls.items()]
-    fig = ", ".join(f"{g} {x['learner_success']:.3f} ({noisy_learner(g)}, seed {x['seed']})"
-                    for g, x in ls.items())
-    missing = [g for g in SUCCESS_GOALS if g not in ls]
-    out.append(goal("noisy_learner_success",
-                    (fig or "not measured yet") + " (one seed each)"
-                    + (f"; not measured: {', '.join(missing)}" if ls and missing else ""),
-                    False if not all(ok) else (None if missing else True)))
+    out.append(_noisy_learner_success(r))
     st = {t["equivalent"]: t for t in r.get("stability", [])}
     a, b = st.get(True, {}).get("stability_mean"), st.get(False, {}).get("stability_mean")
     if a is None or b is None:

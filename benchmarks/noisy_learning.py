@@ -28,15 +28,16 @@ stability of the equivalent and the non-equivalent DFAs.
 The timing goal times MaxSAT (MDL) on 1000 traces of the Sapientino task: the whole episodes
 (no prefixes) of the first 1000 expert episodes of seed 0, 10% label noise. With
 ``--learner-success``, ``rbil_jax.imitate`` trains the learner on the DFA learned from the
-10%-noise traces of seed 0 (each game, one seed), judged by the true DFA: the DFA of the game's
-default learner in its noise-tolerant form (:func:`benchmarks.common.noisy_learner`, which the
-equivalence goals judge too; ``--success-learner LABEL``: another noise-tolerant learner's).
+10%-noise traces of each seed of ``--seeds`` (each game), judged by the true DFA: the DFA of
+the game's default learner in its noise-tolerant form (:func:`benchmarks.common.noisy_learner`,
+which the equivalence goals judge too; ``--success-learner LABEL``: another noise-tolerant
+learner's).
 With ``--held-out``, MaxSAT's local-search incumbent also runs alone on random targets that its
 effort was not chosen on (:data:`HELD_OUT`).
 
     python -m benchmarks.noisy_learning                       # 3 games x 3 seeds
     python -m benchmarks.noisy_learning --games sapientino --seeds 0 --merge
-    python -m benchmarks.noisy_learning --learner-success --merge --games breakout --seeds 0
+    python -m benchmarks.noisy_learning --learner-success --no-sets --merge --games breakout
     python -m benchmarks.noisy_learning --learners "lstar (vote)" --merge   # one learner
     python -m benchmarks.noisy_learning --no-sets --no-timing --held-out --merge
     python -m benchmarks.noisy_learning --quick               # as --smoke, XLA's full codegen
@@ -356,7 +357,7 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
         success_learner: str | None = None, held_out_on: bool = False) -> dict[str, Any]:
     """The benchmark: rows for every (game, seed, noise, learner), the stability table, the
     timing run (when sapientino seed 0 is run) and (``success``) the learner-success runs
-    on the first seed of each game."""
+    on each seed of each game."""
     small = quick or smoke  # sized for the quick harness: sapientino's quick-budget traces
     games = games or (["sapientino"] if small else GAMES)
     seeds = seeds if seeds is not None else ([0] if quick or smoke else [0, 1, 2])
@@ -379,9 +380,10 @@ def run(quick: bool, smoke: bool, games: list[str] | None = None,
         entry = noisy_cache.collected("sapientino", 0, quick=small, cache=cache)
         result["timing"] = timing(entry, 1 if small else TIMING_REPEATS) | {"command": cmd}
     for g in games if success else []:
-        entry = noisy_cache.collected(g, seeds[0], quick=small, cache=cache)
-        ls.append(learner_success(entry, small, label=success_learner) | {"command": cmd})
-        print(ls[-1], flush=True)
+        for s in seeds:
+            entry = noisy_cache.collected(g, s, quick=small, cache=cache)
+            ls.append(learner_success(entry, small, label=success_learner) | {"command": cmd})
+            print(ls[-1], flush=True)
     return result
 
 
@@ -567,7 +569,7 @@ def markdown(r: dict[str, Any]) -> str:
     lines += _held_out_lines(r.get("held_out"))
     ls = r.get("learner_success") or []
     if ls:
-        lines += ["", "### Learner trained on the noisy-learned DFA (one seed each)", "",
+        lines += ["", "### Learner trained on the noisy-learned DFA", "",
                   md_table(["game", "task", "seed", "noise", "DFA learner", "DFA states",
                             "equivalent",
                             "learner success (true DFA)", "by the learned DFA", "env steps",
@@ -657,7 +659,7 @@ def main() -> None:
     p.add_argument("--merge", action="store_true",
                    help="keep the stored rows of the (game, seed) pairs not rerun")
     p.add_argument("--learner-success", action="store_true",
-                   help="also train the learner on MaxSAT's DFA at 10%% noise (first seed)")
+                   help="also train the learner on the DFA learned at 10%% noise (each seed)")
     p.add_argument("--success-learner", default=None, metavar="LABEL",
                    help="the DFA learner of --learner-success (default: the game's default "
                         "learner in its noise-tolerant form)")

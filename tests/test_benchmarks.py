@@ -888,6 +888,19 @@ def test_noisy_learning_goals_need_every_seed():
     got = {g["id"]: g for g in common.goals_for("noisy_learning", r | {"learner_success": ls[:1]})}
     assert got["noisy_learner_success"]["met"] is None and "not measured: minecraft" in got[
         "noisy_learner_success"]["figure"]
+    # every seed counts: breakout's seed 1 below 0.9 fails the goal though seed 0 is above it
+    def bo(seed, rate):
+        return {"game": "breakout", "seed": seed, "learner": "maxsat (MDL, sinks)",
+                "learner_success": rate}
+    mc = {"game": "minecraft", "seed": 0, "learner": "maxsat (MDL)", "learner_success": 1.0}
+    for runs, met in (([bo(1, 0.92), bo(0, 0.95)], True), ([bo(0, 0.95), bo(1, 0.85)], False)):
+        got = {g["id"]: g for g in common.goals_for(
+            "noisy_learning", r | {"learner_success": [*ls[:1], mc, *runs]})}
+        assert got["noisy_learner_success"]["met"] is met
+        rates = " / ".join(f"{x['learner_success']:.3f}"
+                           for x in sorted(runs, key=lambda x: x["seed"]))
+        assert (f"breakout {rates} (maxsat (MDL, sinks), seeds 0, 1)"
+                in got["noisy_learner_success"]["figure"])
     # one failing seed at 10% fails the first goal; 20% still holds on the other two games
     rows[0 * 12 + 1 * 4 + 2]["equivalent_until_accept"] = False  # sapientino seed 1, 10%
     rows[3]["equivalent_until_accept"] = False  # sapientino seed 0, 20%
