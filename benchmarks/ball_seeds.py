@@ -27,7 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import machine_info, md_table, merge_main, sweep_folder
+from benchmarks.common import (
+    TUNED_TERMINATE_ON,
+    machine_info,
+    md_table,
+    merge_main,
+    sweep_folder,
+)
 
 NAME = "ball_seeds"
 ENV = "breakout-ball"
@@ -105,10 +111,8 @@ def run_config(key: str, seeds: list[int], quick: bool, smoke: bool, tmp: Path) 
         steps = overrides.get("total_timesteps", ppo_config(ENV, {}, False).total_timesteps)
         overrides = {**overrides, "total_timesteps": steps // 40}
     # the whole budget: no early stop unless every episode of the window succeeds
-    # failed episodes run on (terminate_on "accept"), as when the preset was tuned; the game's
-    # own default ends them at the failure
     config = {"quick": smoke, "eval_episodes": n, "learner_ppo": overrides,
-              "target_success": 1.0, "patience": 1.0, "terminate_on": "accept"}
+              "target_success": 1.0, "patience": 1.0, "terminate_on": TUNED_TERMINATE_ON}
     small = quick or smoke
     folder = sweep_folder("RBIL_BALL_SEEDS_DIR", "runs/ball_seeds",
                           key if small else f"{key}-full", tmp, small)

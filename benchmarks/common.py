@@ -575,6 +575,10 @@ DEFAULT_RUNS = {
         "rbil run sapientino --learner continuous --seed k",
         (SUCCESS_GOALS["sapientino"][0], CONTINUOUS_SUCCESS)),
 }
+#: the training bolts' ``terminate_on`` the learner presets were tuned under, for every game:
+#: a failed episode runs on in the sink (Breakout's pipeline default ends it at the failure);
+#: the presets, ball-seeds and sample-efficiency benchmarks train under it
+TUNED_TERMINATE_ON = "accept"
 #: ablations of a default run over the same seeds, shown beside it with no goal of their own:
 #: Breakout with its failed training episodes running on in the sink (``terminate_on``
 #: ``"accept"``, the pipeline's default), and also with plain RPNI (no ``sinks``): the

@@ -22,7 +22,13 @@ import time
 
 import jax
 
-from benchmarks.common import PRESET_SUCCESS, machine_info, md_table, merge_main
+from benchmarks.common import (
+    PRESET_SUCCESS,
+    TUNED_TERMINATE_ON,
+    machine_info,
+    md_table,
+    merge_main,
+)
 
 NAME = "presets"
 ENVS = {  # env -> game
@@ -43,10 +49,8 @@ def run_one(env_name: str, overrides: dict, smoke: bool, seed: int = 0) -> dict:
     from rbil_jax.pipeline.games import get_game
 
     n = 64 if smoke else 1000
-    # terminate on acceptance for every game, as the presets were tuned (Breakout's pipeline
-    # default also ends a training episode at a failure)
     cfg = ImitationConfig(game=ENVS[env_name], quick=smoke, eval_episodes=n,
-                          terminate_on="accept")
+                          terminate_on=TUNED_TERMINATE_ON)
     _, dfa = stages.true_task(cfg)
     role = "expert" if get_game(cfg.game).env_name("expert") == env_name else "learner"
     t0 = time.perf_counter()

@@ -32,6 +32,7 @@ import numpy as np
 from benchmarks.common import (
     ORIGINAL_BUDGETS,
     SAMPLE_SUCCESS,
+    TUNED_TERMINATE_ON,
     machine_info,
     md_table,
     merge_main,
@@ -107,7 +108,7 @@ def bolted_env(env_name: str, gamma: float):
     from rbil_jax.pipeline.config import ImitationConfig
     from rbil_jax.pipeline.stages import bolted, true_task
 
-    cfg = ImitationConfig(game=ENVS[env_name][0], terminate_on="accept")  # every game alike
+    cfg = ImitationConfig(game=ENVS[env_name][0], terminate_on=TUNED_TERMINATE_ON)
     _, dfa = true_task(cfg)
     base, overrides = registered(env_name)
     env, params = make(base, **cfg.env_kwargs, **overrides)

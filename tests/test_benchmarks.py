@@ -441,6 +441,18 @@ def test_pipeline_goals_carry_the_dates_of_their_entries():
     assert "measured" not in by["pipeline_minecraft"]  # not measured: no date
 
 
+def test_sample_efficiency_trains_every_game_under_the_tuned_termination():
+    """The benchmark's bolts end training episodes as the presets were tuned
+    (:data:`benchmarks.common.TUNED_TERMINATE_ON`), not at Breakout's own default."""
+    from benchmarks import sample_efficiency as se
+    from rbil_jax.pipeline.config import ImitationConfig
+
+    assert ImitationConfig(game="breakout").terminate_on != common.TUNED_TERMINATE_ON
+    for env_name in ("breakout-ball", "sapientino-diff"):
+        benv, _, _ = se.bolted_env(env_name, 0.99)
+        assert benv.tables.terminate_on == common.TUNED_TERMINATE_ON == "accept"
+
+
 def test_sample_efficiency_goals_are_dated_and_judged_per_role():
     """Each role's goal: met only if every env of that role has a learner within budget, dated
     by the latest of its own rows (a merged file keeps older rows); every game missing leaves
