@@ -530,6 +530,21 @@ class BoltWrapper:
         s = jnp.asarray(self.env.tabular_index(obs[..., :d]), jnp.int32)
         return s * self.dfa_size + one_hot_index(obs, self.tables.n_states, offset=d)
 
+    @property
+    def markov_size(self) -> int:
+        """The Markov index's size (:mod:`rbil_jax.envs.base`): the wrapped env's
+        ``markov_size`` times :attr:`dfa_size` (an ``AttributeError`` when it has none)."""
+        return int(self.env.markov_size) * self.dfa_size
+
+    def markov_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]`` of bolted observations ``[..., D]``: ``s * dfa_size + q`` as
+        :meth:`tabular_index`, ``s`` the wrapped env's ``markov_index``."""
+        from rbil_jax.envs.base import one_hot_index
+
+        d = obs.shape[-1] - self.dfa_one_hot_size
+        s = jnp.asarray(self.env.markov_index(obs[..., :d]), jnp.int32)
+        return s * self.dfa_size + one_hot_index(obs, self.tables.n_states, offset=d)
+
     def with_env(self, env: Any) -> BoltWrapper:
         """This bolt, with the same sensors, over ``env``, an env whose states are the
         wrapped env's (e.g. a wrapper that adds to ``info``)."""

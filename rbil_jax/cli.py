@@ -8,7 +8,7 @@ Subcommands:
   [--episodes N] [--chunk-updates N] [--quick] [--resume]
   [--traces FILE] [--dfa FILE] [--import MODULE] [--log tensorboard|wandb|csv] [--quiet]``:
   the whole imitation pipeline (:mod:`rbil_jax.pipeline`); ``--expert-algo`` /
-  ``--learner-algo`` choose each agent's learner (ppo, sarsa_lambda, q_crm, dqn_crm:
+  ``--learner-algo`` choose each agent's learner (ppo, sarsa_lambda, q_crm, dqn_crm, rmax_crm:
   :mod:`rbil_jax.learners.registry`); ``--import`` imports a module that
   registers games first; progress bars on a terminal, plain lines otherwise, nothing with
   ``--quiet``; ``--log`` also logs to TensorBoard, wandb (offline) or CSV in the run folder;

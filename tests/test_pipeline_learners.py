@@ -40,15 +40,16 @@ def test_each_role_gets_its_learners_preset():
                            "learner")
 
 
-def test_quick_learner_run_with_tabular_crm_records_its_learner(tmp_path):
-    cfg = ImitationConfig(game="sapientino", quick=True, learner_algo="q_crm")
+@pytest.mark.parametrize("algo", ["q_crm", "rmax_crm"])
+def test_quick_learner_run_with_tabular_crm_records_its_learner(tmp_path, algo):
+    cfg = ImitationConfig(game="sapientino", quick=True, learner_algo=algo)
     _, true_dfa = stages.true_task(cfg)
     rep = imitate(cfg, out_dir=tmp_path, learned_dfa=true_dfa, artifacts=False)
-    assert rep["learner.algorithm"] == rep["learner.trainer"] == "q_crm"
-    assert rep["learner.q_crm"]["num_envs"] == 16
+    assert rep["learner.algorithm"] == rep["learner.trainer"] == algo
+    assert rep[f"learner.{algo}"]["num_envs"] == 16
     assert 0 < rep["learner.env_steps"] <= rep["learner.max_env_steps"] == 16 * 32 * 6
     assert 0.0 <= rep["learner.success_rate"] <= 1.0
-    assert rep["config.learner_algo"] == "q_crm" and (tmp_path / "report.json").exists()
+    assert rep["config.learner_algo"] == algo and (tmp_path / "report.json").exists()
 
 
 @pytest.mark.slow

@@ -18,6 +18,11 @@ An environment is a stateless object whose methods are pure functions of
   observation, not the state, so it works through any wrapper that keeps the observation (a
   bolt appends its DFA state: :meth:`rbil_jax.bolt.BoltWrapper.tabular_index`).
   :func:`one_hot_index` builds it from one-hot blocks.
+- the Markov index (optional; :mod:`rbil_jax.learners.rmax_crm`, which models the env, uses it
+  when there): ``markov_size: int`` and ``markov_index(obs [..., D]) -> int32[...]``, an index
+  of the env's whole state that matters to its future (the tabular features and whatever they
+  leave out, e.g. breakout-ball's bricks), read from the observation like ``tabular_index``.
+  An env whose tabular features are already its state need not define it.
 
 Subclasses implement ``reset_env``, ``step_env`` (returning ``obs, state, reward, terminated,
 info``), ``fluents``, ``action_space``, ``observation_space``, ``render`` and

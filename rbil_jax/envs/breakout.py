@@ -525,6 +525,20 @@ class BreakoutBall(_Breakout):
         (dy + 1) // 2)))``, ``P = W - paddle_width + 1``); the bricks are left out."""
         return one_hot_index(obs, self._feature_sizes())
 
+    @property
+    def markov_size(self) -> int:
+        """States of :meth:`markov_index`: :attr:`tabular_size` x ``2 ** (rows * cols)``."""
+        return self.tabular_size << (self.rows * self.cols)
+
+    def markov_index(self, obs: jax.Array) -> jax.Array:
+        """``int32[...]``: the whole state of observations ``[..., D]``, ``tabular_index *
+        2 ** (rows * cols) + bricks`` (brick ``i`` of the row-major wall, bit ``i``); with
+        ``time`` left out, the next state depends on nothing else."""
+        nb = self.rows * self.cols
+        bricks = jnp.asarray(obs[..., -nb:] > 0.5, jnp.int32)
+        bits = jnp.sum(bricks << jnp.arange(nb, dtype=jnp.int32), axis=-1)
+        return self.tabular_index(obs) * (1 << nb) + bits
+
     def get_obs(self, state: BallState) -> jax.Array:
         """``float32[(W - paddle_width + 1) + W + H + 5 + rows * cols]`` in ``{0, 1}``: one-hot
         paddle, ball x, ball y, ``dx + 1``, ``(dy + 1) // 2``, then the bricks (row-major)."""

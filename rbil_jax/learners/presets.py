@@ -39,6 +39,7 @@ from rbil_jax.learners.novelty import Novelty
 from rbil_jax.learners.ppo import Polish, PPOConfig
 from rbil_jax.learners.q_crm import QCRMConfig
 from rbil_jax.learners.registry import check_algo
+from rbil_jax.learners.rmax_crm import RMaxCRMConfig
 from rbil_jax.learners.sarsa_lambda import SarsaLambdaConfig
 
 _HEADS = Network(hidden_sizes=(128, 128), dfa_heads=True)
@@ -106,6 +107,7 @@ LEARNER_PRESETS: dict[str, dict[str, Any]] = {
                             lr=1.0, eps_start=0.1, eps_end=0.1, q_init=2.0),
     },
     "dqn_crm": {"default": DQNCRMConfig()},
+    "rmax_crm": {"default": RMaxCRMConfig()},
 }
 
 

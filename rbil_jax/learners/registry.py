@@ -11,7 +11,9 @@ and ``replace``:
 - ``"q_crm"``: tabular Q-learning with counterfactual updates over the bolt's DFA states
   (:mod:`rbil_jax.learners.q_crm`);
 - ``"dqn_crm"``: DQN with the same counterfactual updates, for feature spaces too large for a
-  table (:mod:`rbil_jax.learners.dqn_crm`).
+  table (:mod:`rbil_jax.learners.dqn_crm`);
+- ``"rmax_crm"``: the same counterfactual updates by value iteration on a learned model of a
+  deterministic env, exploring by optimism (:mod:`rbil_jax.learners.rmax_crm`).
 
 The tabular learners (:data:`TABULAR`) need the env's tabular protocol (``tabular_size``,
 ``tabular_index(obs)``, :mod:`rbil_jax.envs.base`).
@@ -24,9 +26,9 @@ from typing import Any
 
 #: every learner's name (``ImitationConfig.expert_algo`` / ``learner_algo``, the CLI's
 #: ``--expert-algo`` / ``--learner-algo``)
-ALGOS = ("ppo", "sarsa_lambda", "q_crm", "dqn_crm")
+ALGOS = ("ppo", "sarsa_lambda", "q_crm", "dqn_crm", "rmax_crm")
 #: the learners over a table, which need the env's tabular protocol
-TABULAR = ("sarsa_lambda", "q_crm")
+TABULAR = ("sarsa_lambda", "q_crm", "rmax_crm")
 
 
 def check_algo(algo: str, what: str = "learner") -> None:

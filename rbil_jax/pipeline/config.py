@@ -52,7 +52,8 @@ MAX_REFINE_ROUNDS = 50
 _QUICK_TABLE = dict(total_timesteps=16 * 32 * 6, num_envs=16, num_steps=32)
 #: the quick budgets of every learner (:data:`rbil_jax.learners.registry.ALGOS`)
 QUICK_BY_ALGO = {"ppo": QUICK_PPO, "sarsa_lambda": _QUICK_TABLE, "q_crm": _QUICK_TABLE,
-                 "dqn_crm": dict(_QUICK_TABLE, buffer_size=4096, learning_starts=256)}
+                 "dqn_crm": dict(_QUICK_TABLE, buffer_size=4096, learning_starts=256),
+                 "rmax_crm": _QUICK_TABLE}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,8 +113,8 @@ class ImitationConfig:
       eval_episodes: learner episodes judged by the true DFA (and the probe's episodes).
       heldout_episodes: random variant-B episodes for the learned DFA's held-out accuracy.
       expert_algo, learner_algo: each agent's learner (:data:`rbil_jax.learners.registry
-        .ALGOS`): ``"ppo"``, ``"sarsa_lambda"``, ``"q_crm"`` or ``"dqn_crm"``; the tabular
-        ones need the game's env to have the tabular protocol.
+        .ALGOS`): ``"ppo"``, ``"sarsa_lambda"``, ``"q_crm"``, ``"dqn_crm"`` or
+        ``"rmax_crm"``; the tabular ones need the game's env to have the tabular protocol.
       expert_ppo, learner_ppo: overrides on the env's preset of the agent's learner (a
         ``PPOConfig`` for PPO, else that learner's config:
         :func:`rbil_jax.learners.presets.learner_preset`, :func:`~rbil_jax.learners.presets
