@@ -3,22 +3,26 @@ original code's budgets.
 
 For every game's expert env (variant A) and learner env (variant B), with the true task DFA as
 the bolt (the pipeline's: progress shaping, goal reward 30, terminate on acceptance), each
-learner (``ppo``, ``sarsa_lambda``, ``q_crm``) trains with its preset
+learner (``ppo``, ``sarsa_lambda``, ``q_crm``, ``rmax_crm``) trains with its preset
 (:func:`rbil_jax.learners.presets.learner_preset`), several seeds in one vmap, and is evaluated
 at checkpoints by :mod:`rbil_jax.pipeline.rollout` (its episodes judged by the true DFA; the
 actor as trained, ``actor(params, False)``; all seeds in one rollout). The figure per learner
 and env: the first checkpoint at which the median success over seeds reaches 0.95, and whether
 that is within the original's budget (its ``*_config.yaml`` ``nb_steps``: Breakout 75k / 75k,
 Sapientino 75k / 75k, Minecraft 30k / 100k, expert / learner). Tabular learners train to the
-last evaluation point (4x the budget; 2x with --quick); PPO to its preset's steps (capped).
+last evaluation point (4x the budget, rmax_crm 2x; 2x with --quick); PPO to its preset's steps
+(capped). ``rmax_crm``'s actor is its exploiter (the greedy policy of the model's best known
+return), not its optimistic explorer.
 Curves: one plot per game, budgets marked. Wall time: training only (compile included), all
 seeds together.
 
-    python -m benchmarks.sample_efficiency            # 7 envs x 3 learners x 3 seeds
+    python -m benchmarks.sample_efficiency            # 7 envs x 4 learners x 3 seeds
     python -m benchmarks.sample_efficiency --quick    # sapientino-diff, 2 seeds, few checkpoints,
                                                       # PPO <= 400k (--envs: others too)
     python -m benchmarks.sample_efficiency --smoke    # sapientino-omni, tiny budgets
     python -m benchmarks.sample_efficiency --merge --envs breakout-ball   # rerun one env
+    python -m benchmarks.sample_efficiency --merge --envs breakout-ball --learners rmax_crm
+                                          # rerun one learner there, keep the env's others
 """
 
 from __future__ import annotations
@@ -33,11 +37,13 @@ from benchmarks.common import (
     ORIGINAL_BUDGETS,
     SAMPLE_SUCCESS,
     TUNED_TERMINATE_ON,
+    bench_parser,
     machine_info,
     md_table,
-    merge_main,
     result_stem,
     results_dir,
+    stored_result,
+    write_result,
 )
 
 NAME = "sample_efficiency"
@@ -51,18 +57,26 @@ ENVS = {  # env -> (game, role)
 #: ``breakout-ball-fixed`` is breakout-ball from the original's one fixed start instead of its
 #: random ones (``benchmarks.ball_ceiling`` finds a solution from the former)
 VARIANTS = {"breakout-ball-fixed": ("breakout-ball", {"random_start": False})}
-LEARNERS = ("ppo", "sarsa_lambda", "q_crm")
+LEARNERS = ("ppo", "sarsa_lambda", "q_crm", "rmax_crm")
 # evaluation points per mode, as multiples of the original budget; tabular learners train to
-# the last, PPO to its capped preset
+# the last, PPO to its capped preset; rmax_crm's sweeps cost more per step, so its run stops
+# at 2x the budget
 POINTS = {
     "smoke": {"tabular": (1.0,), "ppo": (1.0,)},
     "quick": {"tabular": (0.25, 0.5, 1.0, 2.0), "ppo": (1.0, 2.0, 4.0)},
     "full": {"tabular": (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0),
-             "ppo": (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0)},
+             "ppo": (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 128.0),
+             "rmax_crm": (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)},
 }
 SIZES = {  # seeds, episodes per seed and checkpoint, PPO step cap
     "smoke": (1, 16, 16 * 32 * 4), "quick": (2, 100, 400_000), "full": (3, 200, 3_000_000),
 }
+
+
+def points(algo: str, mode: str) -> tuple[float, ...]:
+    """The mode's evaluation points of ``algo`` (multiples of the budget)."""
+    table = POINTS[mode]
+    return table.get(algo, table["ppo" if algo == "ppo" else "tabular"])
 
 
 def budget(env_name: str) -> int:
@@ -87,7 +101,7 @@ def learner_config(algo: str, env_name: str, mode: str) -> Any:
     if algo == "ppo":
         cfg = cfg.replace(**QUICK_PPO) if mode == "smoke" else cfg
         return cfg.replace(total_timesteps=min(cfg.total_timesteps, cap))
-    steps = int(POINTS[mode]["tabular"][-1] * budget(env_name))
+    steps = int(points(algo, mode)[-1] * budget(env_name))
     if mode == "smoke":
         return cfg.replace(num_envs=16, num_steps=32, total_timesteps=16 * 32 * 4)
     return cfg.replace(total_timesteps=steps)
@@ -97,8 +111,7 @@ def checkpoints(algo: str, env_name: str, cfg: Any, mode: str) -> list[int]:
     """Update counts at which to evaluate (sorted, distinct, at least 1, the last update
     included)."""
     batch = cfg.env_steps // cfg.num_updates
-    points = POINTS[mode]["ppo" if algo == "ppo" else "tabular"]
-    ups = {max(1, int(p * budget(env_name)) // batch) for p in points}
+    ups = {max(1, int(p * budget(env_name)) // batch) for p in points(algo, mode)}
     return sorted(u for u in ups | {cfg.num_updates} if u <= cfg.num_updates)
 
 
@@ -197,18 +210,25 @@ def _plain(v: Any) -> Any:
 
 
 def run(quick: bool, smoke: bool = False, envs: list[str] | None = None,
-        previous: dict | None = None) -> dict:
+        previous: dict | None = None, learners: list[str] | None = None) -> dict:
+    """Every learner of ``learners`` (default all) on every env of ``envs``; ``previous``: the
+    stored result, whose rows of the other envs, and of the other learners of these envs, are
+    kept."""
     mode = "smoke" if smoke else ("quick" if quick else "full")
     names = envs or (["sapientino-omni"] if smoke else ["sapientino-diff"] if quick
                      else list(ENVS))
+    stored = {e["env"]: e for e in (previous or {}).get("envs", [])}
     fresh = {}
     for env_name in names:
         print(f"== {env_name}", flush=True)
-        learners = {a: run_one(env_name, a, mode) for a in LEARNERS}
+        kept = stored.get(env_name, {}).get("learners", {}) if learners else {}
+        ran = {a: run_one(env_name, a, mode) for a in (learners or LEARNERS)}
+        learners_of = {**kept, **ran}
+        order = [a for a in LEARNERS if a in learners_of]
         game, role = ENVS[env_name]
         fresh[env_name] = {"env": env_name, "game": game, "role": role,
-                           "budget": budget(env_name), "learners": learners}
-    stored = {e["env"]: e for e in (previous or {}).get("envs", [])}
+                           "budget": budget(env_name),
+                           "learners": {a: learners_of[a] for a in order}}
     rows = [fresh.get(e) or stored[e] for e in ENVS if e in fresh or e in stored]
     return {"quick": quick, "smoke": smoke, "learners": list(LEARNERS), "envs": rows,
             "success_level": SAMPLE_SUCCESS}
@@ -253,7 +273,7 @@ def plot(result: dict, game: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    colors = {"ppo": "C0", "sarsa_lambda": "C1", "q_crm": "C2"}
+    colors = {"ppo": "C0", "sarsa_lambda": "C1", "q_crm": "C2", "rmax_crm": "C3"}
     for e in (x for x in result["envs"] if x["game"] == game):
         ls = "-" if e["role"] == "expert" else ":" if e["env"] in VARIANTS else "--"
         for algo, x in e["learners"].items():
@@ -294,7 +314,19 @@ def main() -> None:
         result["plots"] = dict(written)
         return markdown(result, written)
 
-    merge_main(NAME, __doc__, run, md, "--envs", list(ENVS), ("envs",))
+    p = bench_parser(__doc__, NAME)
+    p.add_argument("--envs", nargs="+", choices=list(ENVS), default=None,
+                   help="the envs to run (default: all)")
+    p.add_argument("--learners", nargs="+", choices=list(LEARNERS), default=None,
+                   help="the learners to run (default: all; with --merge, a rerun env keeps "
+                        "its stored rows of the others)")
+    p.add_argument("--merge", action="store_true",
+                   help="keep the stored rows of the envs not rerun")
+    a = p.parse_args()
+    stored = stored_result(NAME, a.smoke, ("envs",)) if a.merge else None
+    result = run(a.quick, a.smoke, a.envs, stored, a.learners)
+    write_result(NAME, result, md(result), smoke=a.smoke)
+    print(md(result))
 
 
 if __name__ == "__main__":

@@ -453,6 +453,33 @@ def test_sample_efficiency_trains_every_game_under_the_tuned_termination():
         assert benv.tables.terminate_on == common.TUNED_TERMINATE_ON == "accept"
 
 
+def test_sample_efficiency_reruns_only_the_learners_asked_and_keeps_the_others(monkeypatch):
+    """``--learners``: a rerun env keeps its stored rows of the other learners (in the
+    benchmark's learner order); without it the env's rows are all fresh; other envs are kept."""
+    from benchmarks import sample_efficiency as se
+
+    ran = []
+    monkeypatch.setattr(se, "run_one", lambda env, algo, mode: ran.append((env, algo)) or {
+        "fresh": True})
+    stored = {"envs": [
+        {"env": "breakout-ball", "game": "breakout", "role": "learner", "budget": 75_000,
+         "learners": {"ppo": {"fresh": False}, "rmax_crm": {"fresh": False}}},
+        {"env": "sapientino-diff", "game": "sapientino", "role": "learner", "budget": 75_000,
+         "learners": {"q_crm": {"fresh": False}}}]}
+    out = se.run(False, False, ["breakout-ball"], stored, ["sarsa_lambda", "rmax_crm"])
+    assert ran == [("breakout-ball", "sarsa_lambda"), ("breakout-ball", "rmax_crm")]
+    rows = {e["env"]: e["learners"] for e in out["envs"]}
+    assert list(rows["breakout-ball"]) == ["ppo", "sarsa_lambda", "rmax_crm"]
+    assert [x["fresh"] for x in rows["breakout-ball"].values()] == [False, True, True]
+    assert rows["sapientino-diff"] == {"q_crm": {"fresh": False}}
+    ran.clear()
+    out = se.run(False, False, ["breakout-ball"], stored)
+    assert [a for _, a in ran] == list(se.LEARNERS)
+    rows = {e["env"]: e["learners"] for e in out["envs"]}
+    assert list(rows["breakout-ball"]) == list(se.LEARNERS)
+    assert all(x["fresh"] for x in rows["breakout-ball"].values())
+
+
 def test_sample_efficiency_goals_are_dated_and_judged_per_role():
     """Each role's goal: met only if every env of that role has a learner within budget, dated
     by the latest of its own rows (a merged file keeps older rows); every game missing leaves
