@@ -250,20 +250,6 @@ def _init(config: RMaxCRMConfig, env: Any, params: Any, lay: T.Layout):
     return init
 
 
-def _actor(index: Any, eval_epsilon: float):
-    def actor(q_table: jax.Array, greedy_only: bool = False):
-        def act(key: jax.Array, obs: jax.Array) -> jax.Array:
-            q = jnp.asarray(q_table)[index(obs)]
-            if greedy_only:
-                return T.greedy(q, None)
-            d = T.draws(key, q.shape[:1], q.shape[-1])
-            return T.egreedy(q, jnp.full(q.shape[:1], eval_epsilon, jnp.float32), d, "random")
-
-        return act
-
-    return actor
-
-
 def make_train(config: RMaxCRMConfig, env: Any, params: Any = None) -> Trainer:
     """Build the :class:`~rbil_jax.learners.ppo.Trainer` of ``config`` for ``env`` (env
     ``params``, default if None); its policy is ``q_exploit``.
@@ -293,4 +279,5 @@ def make_train(config: RMaxCRMConfig, env: Any, params: Any = None) -> Trainer:
     return Trainer(init=init, update=update,
                    train=T.scan_train(init, update, config.num_updates), network=None,
                    policy=lambda runner: runner.q_exploit,
-                   actor=_actor(index, config.eval_epsilon))
+                   actor=lambda q, greedy=False: T.table_actor(
+                       env, q, greedy, config.eval_epsilon, index))

@@ -256,14 +256,16 @@ def log_info(info: dict[str, Any]) -> dict[str, jax.Array]:
 # --------------------------------------------------------------------------------------------
 
 
-def table_actor(env: Any, q_table: jax.Array, greedy_only: bool, eval_epsilon: float
+def table_actor(env: Any, q_table: jax.Array, greedy_only: bool, eval_epsilon: float,
+                index: Callable[[jax.Array], jax.Array] | None = None
                 ) -> Callable[[jax.Array, jax.Array], jax.Array]:
     """``act(key, obs [N, D]) -> int32[N]``: the greedy actions of ``q_table [S, A]`` at
-    ``env.tabular_index(obs)``; first maximum with ``greedy_only``, else ties broken at random
-    and a uniformly random action with probability ``eval_epsilon``."""
+    ``index(obs)`` (default ``env.tabular_index``); first maximum with ``greedy_only``, else
+    ties broken at random and a uniformly random action with probability ``eval_epsilon``."""
+    index = env.tabular_index if index is None else index
 
     def act(key: jax.Array, obs: jax.Array) -> jax.Array:
-        q = jnp.asarray(q_table)[env.tabular_index(obs)]
+        q = jnp.asarray(q_table)[index(obs)]
         if greedy_only:
             return greedy(q, None)
         d = draws(key, q.shape[:1], q.shape[-1])
