@@ -524,11 +524,7 @@ class BoltWrapper:
         """``int32[...]`` of bolted observations ``[..., D]``: ``s * dfa_size + q``, ``s`` the
         wrapped env's ``tabular_index`` of the observation's env part and ``q`` the
         :func:`dfa_index` of its DFA one-hot block."""
-        from rbil_jax.envs.base import one_hot_index
-
-        d = obs.shape[-1] - self.dfa_one_hot_size
-        s = jnp.asarray(self.env.tabular_index(obs[..., :d]), jnp.int32)
-        return s * self.dfa_size + one_hot_index(obs, self.tables.n_states, offset=d)
+        return self._joint_index(obs, self.env.tabular_index)
 
     @property
     def markov_size(self) -> int:
@@ -539,10 +535,16 @@ class BoltWrapper:
     def markov_index(self, obs: jax.Array) -> jax.Array:
         """``int32[...]`` of bolted observations ``[..., D]``: ``s * dfa_size + q`` as
         :meth:`tabular_index`, ``s`` the wrapped env's ``markov_index``."""
+        return self._joint_index(obs, self.env.markov_index)
+
+    def _joint_index(self, obs: jax.Array, env_index: Callable[[jax.Array], jax.Array]
+                     ) -> jax.Array:
+        """``env_index`` of the observation's env part times :attr:`dfa_size`, plus the
+        :func:`dfa_index` of its DFA one-hot block."""
         from rbil_jax.envs.base import one_hot_index
 
         d = obs.shape[-1] - self.dfa_one_hot_size
-        s = jnp.asarray(self.env.markov_index(obs[..., :d]), jnp.int32)
+        s = jnp.asarray(env_index(obs[..., :d]), jnp.int32)
         return s * self.dfa_size + one_hot_index(obs, self.tables.n_states, offset=d)
 
     def with_env(self, env: Any) -> BoltWrapper:

@@ -60,9 +60,9 @@ class RMaxCRMConfig(StepBudget):
     best return it makes exploration exhaustive. ``sweeps``: value-iteration sweeps over the
     model after each update, whose cost grows with the model. ``model_size``: the transitions
     the model holds, the latest (values learnt from older ones are kept, no longer swept; 0:
-    every env step of the run). ``epsilon``: random
-    actions of the explorer; ``tie_break``: the greedy action among equal values;
-    ``eval_epsilon``: the random-action share of ``actor(params, False)``.
+    every env step of the run). ``epsilon``: random actions of the explorer; ``tie_break``:
+    the greedy action among equal values; ``eval_epsilon``: the random-action share of
+    ``actor(params, False)``.
 
     Raises:
       ValueError: a bad size, value or choice (named).
@@ -81,20 +81,13 @@ class RMaxCRMConfig(StepBudget):
 
     def __post_init__(self):
         T.check_sizes(self)
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
+        T.check_policy(self, ("epsilon", "eval_epsilon"))
         if not (np.isfinite(self.v_max) and self.v_max > 0):
             raise ValueError(f"v_max must be a positive finite number, got {self.v_max}")
         for name in ("sweeps", "model_size"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-        for name in ("epsilon", "eval_epsilon"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.tie_break not in T.TIE_BREAKS:
-            raise ValueError(f"unknown tie_break {self.tie_break!r}; valid: "
-                             f"{list(T.TIE_BREAKS)}")
 
     @property
     def capacity(self) -> int:
@@ -137,8 +130,9 @@ class RunnerState:
 
     @property
     def q_table(self) -> jax.Array:
-        """The trained table, ``q_exploit`` (what :func:`~rbil_jax.learners.tabular.
-        table_update` checks for non-finite entries)."""
+        """The trained table, ``q_exploit``: the policy of the
+        :func:`~rbil_jax.learners.tabular.table_trainer` and what
+        :func:`~rbil_jax.learners.tabular.table_update` checks for non-finite entries."""
         return self.q_exploit
 
 
@@ -276,8 +270,4 @@ def make_train(config: RMaxCRMConfig, env: Any, params: Any = None) -> Trainer:
                          f"{MAX_ENTRIES:,} table entries rmax_crm allows")
     init = _init(config, env, params, lay)
     update = _update(config, lay, _step(config, env, params, lay, bolted.tables, index))
-    return Trainer(init=init, update=update,
-                   train=T.scan_train(init, update, config.num_updates), network=None,
-                   policy=lambda runner: runner.q_exploit,
-                   actor=lambda q, greedy=False: T.table_actor(
-                       env, q, greedy, config.eval_epsilon, index))
+    return T.table_trainer(config, env, init, update, index)

@@ -54,6 +54,22 @@ def check_sizes(config: Any) -> None:
                          f"(num_envs * num_steps = {batch})")
 
 
+def check_policy(config: Any, probabilities: tuple[str, ...]) -> None:
+    """Validate ``gamma``, the ``probabilities`` fields (each in ``[0, 1]``) and
+    ``tie_break``: what every table learner's config has.
+
+    Raises:
+      ValueError: naming the bad field and its valid range or choices.
+    """
+    if not 0.0 <= config.gamma <= 1.0:
+        raise ValueError(f"gamma must be in [0, 1], got {config.gamma}")
+    for name in probabilities:
+        if not 0.0 <= getattr(config, name) <= 1.0:
+            raise ValueError(f"{name} must be in [0, 1], got {getattr(config, name)}")
+    if config.tie_break not in TIE_BREAKS:
+        raise ValueError(f"unknown tie_break {config.tie_break!r}; valid: {list(TIE_BREAKS)}")
+
+
 def check_exploration(config: Any) -> None:
     """Validate ``gamma``, ``lr``, ``eps_start``, ``eps_end``, ``eps_steps``, ``q_init`` (if
     the config has one), ``tie_break`` and ``eval_epsilon``.
@@ -61,19 +77,13 @@ def check_exploration(config: Any) -> None:
     Raises:
       ValueError: naming the bad field and its valid range or choices.
     """
-    if not 0.0 <= config.gamma <= 1.0:
-        raise ValueError(f"gamma must be in [0, 1], got {config.gamma}")
+    check_policy(config, ("eps_start", "eps_end", "eval_epsilon"))
     if not (np.isfinite(config.lr) and config.lr > 0):
         raise ValueError(f"lr must be a positive finite number, got {config.lr}")
-    for name in ("eps_start", "eps_end", "eval_epsilon"):
-        if not 0.0 <= getattr(config, name) <= 1.0:
-            raise ValueError(f"{name} must be in [0, 1], got {getattr(config, name)}")
     if not isinstance(config.eps_steps, int | np.integer) or config.eps_steps < 0:
         raise ValueError(f"eps_steps must be an integer >= 0, got {config.eps_steps!r}")
     if not np.isfinite(getattr(config, "q_init", 0.0)):
         raise ValueError(f"q_init must be finite, got {config.q_init}")
-    if config.tie_break not in TIE_BREAKS:
-        raise ValueError(f"unknown tie_break {config.tie_break!r}; valid: {list(TIE_BREAKS)}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,16 +328,18 @@ def scan_train(init: Callable, update: Callable, num_updates: int) -> Callable:
     return train
 
 
-def table_trainer(config: Any, env: Any, init: Callable, update: Callable) -> Any:
+def table_trainer(config: Any, env: Any, init: Callable, update: Callable,
+                  index: Callable[[jax.Array], jax.Array] | None = None) -> Any:
     """The :class:`~rbil_jax.learners.ppo.Trainer` of a table learner: ``train`` by
     :func:`scan_train`, no network, the policy its runner's ``q_table``, acting by
-    :func:`table_actor` (``config.eval_epsilon`` random actions when not greedy)."""
+    :func:`table_actor` at ``index(obs)`` (default ``env.tabular_index``;
+    ``config.eval_epsilon`` random actions when not greedy)."""
     from rbil_jax.learners.ppo import Trainer
 
     return Trainer(init=init, update=update, train=scan_train(init, update, config.num_updates),
                    network=None, policy=lambda runner: runner.q_table,
                    actor=lambda q, greedy=False: table_actor(env, q, greedy,
-                                                             config.eval_epsilon))
+                                                             config.eval_epsilon, index))
 
 
 def raw_key(key: jax.Array) -> jax.Array:
