@@ -466,22 +466,29 @@ def quick_smoke_main(name: str, doc: str | None, run: Callable[..., dict[str, An
 
 def merge_main(name: str, doc: str | None, run: Callable[..., dict[str, Any]],
                markdown: Callable[[dict[str, Any]], str], option: str, choices: list[str],
-               row_keys: tuple[str, ...]) -> None:
+               row_keys: tuple[str, ...],
+               more: dict[str, tuple[list[str], str]] | None = None) -> None:
     """The command line of a benchmark with ``--quick``, ``--smoke``, ``option`` (e.g.
     ``--envs``: the parts to run, default all) and ``--merge`` (keep the stored rows of the
-    parts not rerun): ``run(quick, smoke, parts, stored)``, ``stored`` from
-    :func:`stored_result` (``None`` without ``--merge``); writes and prints as
-    :func:`quick_smoke_main`."""
+    parts not rerun): ``run(quick, smoke, parts, stored, **more_values)``, ``stored`` from
+    :func:`stored_result` (``None`` without ``--merge``); ``more``: further list options,
+    ``--flag -> (choices, help)``, each passed to ``run`` by its name (``None`` when not
+    given). Writes and prints as :func:`quick_smoke_main`, the markdown made once."""
     p = bench_parser(doc, name)
     p.add_argument(option, nargs="+", choices=choices, default=None,
                    help="the parts to run (default: all)")
+    for flag, (values, text) in (more or {}).items():
+        p.add_argument(flag, nargs="+", choices=values, default=None, help=text)
     p.add_argument("--merge", action="store_true",
                    help="keep the stored rows of the parts not rerun")
     a = p.parse_args()
     stored = stored_result(name, a.smoke, row_keys) if a.merge else None
-    result = run(a.quick, a.smoke, getattr(a, option.lstrip("-")), stored)
-    write_result(name, result, markdown(result), smoke=a.smoke)
-    print(markdown(result))
+    extra = {f.lstrip("-").replace("-", "_"): getattr(a, f.lstrip("-").replace("-", "_"))
+             for f in (more or {})}
+    result = run(a.quick, a.smoke, getattr(a, option.lstrip("-")), stored, **extra)
+    text = markdown(result)
+    write_result(name, result, text, smoke=a.smoke)
+    print(text)
 
 
 def refinement_figures(ref: dict[str, Any]) -> dict[str, Any]:

@@ -37,13 +37,11 @@ from benchmarks.common import (
     ORIGINAL_BUDGETS,
     SAMPLE_SUCCESS,
     TUNED_TERMINATE_ON,
-    bench_parser,
     machine_info,
     md_table,
+    merge_main,
     result_stem,
     results_dir,
-    stored_result,
-    write_result,
 )
 
 NAME = "sample_efficiency"
@@ -239,6 +237,8 @@ def _steps(s: int | None) -> str:
 
 
 def markdown(result: dict, pngs: dict[str, str] | None = None) -> str:
+    episodes = next((x["episodes_per_eval"] for e in result["envs"]
+                     for x in e["learners"].values()), 0)
     rows = []
     for e in result["envs"]:
         for algo, x in e["learners"].items():
@@ -252,7 +252,7 @@ def markdown(result: dict, pngs: dict[str, str] | None = None) -> str:
         "## Sample efficiency: env steps to 0.95 success (true DFA)", "",
         f"Each learner's preset with the true task DFA as bolt; success of the actor as trained "
         f"judged by the true DFA at checkpoints (median over seeds; "
-        f"{result['envs'][0]['learners']['ppo']['episodes_per_eval'] if result['envs'] else 0} "
+        f"{episodes} "
         "episodes per seed and checkpoint). Budget: the original code's `nb_steps`. Wall: "
         "training of all seeds together (one vmap), compile included. `breakout-ball-fixed`: "
         "`breakout-ball` from the original's one fixed start (`random_start=False`: the centre, "
@@ -314,20 +314,9 @@ def main() -> None:
         result["plots"] = dict(written)
         return markdown(result, written)
 
-    p = bench_parser(__doc__, NAME)
-    p.add_argument("--envs", nargs="+", choices=list(ENVS), default=None,
-                   help="the envs to run (default: all)")
-    p.add_argument("--learners", nargs="+", choices=list(LEARNERS), default=None,
-                   help="the learners to run (default: all; with --merge, a rerun env keeps "
-                        "its stored rows of the others)")
-    p.add_argument("--merge", action="store_true",
-                   help="keep the stored rows of the envs not rerun")
-    a = p.parse_args()
-    stored = stored_result(NAME, a.smoke, ("envs",)) if a.merge else None
-    result = run(a.quick, a.smoke, a.envs, stored, a.learners)
-    write_result(NAME, result, md(result), smoke=a.smoke)
-    print(md(result))
-
+    merge_main(NAME, __doc__, run, md, "--envs", list(ENVS), ("envs",), more={
+        "--learners": (list(LEARNERS), "the learners to run (default: all; with --merge, a "
+                                       "rerun env keeps its stored rows of the others)")})
 
 if __name__ == "__main__":
     main()

@@ -480,6 +480,21 @@ def test_sample_efficiency_reruns_only_the_learners_asked_and_keeps_the_others(m
     assert all(x["fresh"] for x in rows["breakout-ball"].values())
 
 
+def test_sample_efficiency_markdown_of_a_run_without_ppo():
+    """A ``--learners`` run without PPO still renders: the episodes per evaluation come from
+    the learners it has."""
+    from benchmarks import sample_efficiency as se
+
+    x = {"steps": [1000], "success": [[1.0]], "median": [1.0], "steps_to_success": 1000,
+         "steps_to_success_per_seed": [1000], "within_budget": True, "train_wall_s": 2.0,
+         "episodes_per_eval": 16}
+    result = {"envs": [{"env": "sapientino-omni", "game": "sapientino", "role": "expert",
+                        "budget": 75_000, "learners": {"rmax_crm": x}}]}
+    text = se.markdown(result)
+    assert "16 episodes per seed and checkpoint" in text
+    assert "| sapientino-omni | expert | 75,000 | rmax_crm | 1,000 |" in text
+
+
 def test_sample_efficiency_goals_are_dated_and_judged_per_role():
     """Each role's goal: met only if every env of that role has a learner within budget, dated
     by the latest of its own rows (a merged file keeps older rows); every game missing leaves
